@@ -28,7 +28,7 @@ from _timing import latency_stats
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from daemon.config import config_from_mapping  # noqa: E402
+from daemon.config.root import config_from_mapping  # noqa: E402
 from daemon.loop.pacing import Pacer  # noqa: E402
 from daemon.rig.interface import ReturnType, RigCommand  # noqa: E402
 from daemon.rig.registry import create_backend  # noqa: E402

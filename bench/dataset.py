@@ -25,8 +25,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from daemon.config import RthsConfig
-from daemon.dataset_build import build_dataset, quick_config
+from daemon.config.root import RthsConfig
+from daemon.workflows.dataset_build import build_dataset, quick_config
 
 TARGET_S = 180.0
 

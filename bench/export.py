@@ -30,24 +30,24 @@ _CHILD = """
 import json, resource, sys, time
 sys.path.insert(0, {root!r})
 from pathlib import Path
-from daemon.logs.reader import LogReader
+from daemon.log.reader import LogReader
 task, path, tmp = {task!r}, Path({path!r}), Path({tmp!r})
 base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 r = LogReader(path)
 t0 = time.perf_counter()
 if task == "inspect":
-    from daemon.logs.summary import summarize
+    from daemon.log.summary import summarize
     steps = summarize(r).steps
 elif task in ("csv", "parquet"):
-    from daemon.logs.export import export_log
+    from daemon.log.export import export_log
     out = tmp / ("out." + task)
     steps = export_log(r, out, task, overwrite=True).rows
     out_mb = out.stat().st_size / 1e6
 elif task == "plot":
-    from daemon.logs.plot import plot_log
+    from daemon.log.plot import plot_log
     steps = plot_log(r, tmp / "figs").steps
 else:
-    from daemon.logs.compare import diff_logs
+    from daemon.log.compare import diff_logs
     steps = diff_logs(r, LogReader(path)).common
 dt = time.perf_counter() - t0
 rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss

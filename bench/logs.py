@@ -69,8 +69,8 @@ def write_log(path: Path, minutes: float) -> int:
 _CHILD = """
 import json, resource, sys, time
 sys.path.insert(0, {root!r})
-from daemon.logs.reader import LogReader
-from daemon.logs.summary import summarize
+from daemon.log.reader import LogReader
+from daemon.log.summary import summarize
 path = {path!r}
 r = LogReader(path)
 t0 = time.perf_counter(); n = sum(1 for _ in r.messages()); raw = time.perf_counter() - t0

@@ -41,8 +41,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from daemon.config import RthsConfig, config_from_mapping, load_config  # noqa: E402
-from daemon.logs.reader import LogReader  # noqa: E402
+from daemon.config.root import RthsConfig, config_from_mapping, load_config  # noqa: E402
+from daemon.log.reader import LogReader  # noqa: E402
 from daemon.loop.launcher import run_loop  # noqa: E402
 from daemon.loop.report import percentiles, summary  # noqa: E402
 

@@ -39,7 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import torch
 
-from daemon.model_store import default_model_path, load_model
+from daemon.store.model import default_model_path, load_model
 from substructures.lstm.architecture import LstmArchitecture
 from substructures.lstm.feature_step import FeatureStepper
 from substructures.lstm.network import LstmNet

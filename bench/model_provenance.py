@@ -24,10 +24,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from daemon.config import config_from_mapping
-from daemon.dataset_build import build_dataset
-from daemon.dataset_io import dataset_fingerprint, fingerprint_deviation
-from daemon.model_store import default_model_path, load_model
+from daemon.config.root import config_from_mapping
+from daemon.store.dataset import dataset_fingerprint, fingerprint_deviation
+from daemon.store.model import default_model_path, load_model
+from daemon.workflows.dataset_build import build_dataset
 
 FINGERPRINT_TOLERANCE = 1e-6
 """Largest relative difference of the per-condition peaks that still counts as the same data."""

@@ -1,11 +1,11 @@
 """What running every node on its own host adds to a step: network namespaces vs loopback.
 
 The same short RTHS twice: once with the supervisor in a hub namespace and each node in its own
-namespace, joined by veth pairs (real TCP through a kernel IP hop; ``daemon/netlab.py``), once
-with every process on loopback. Prints the whole-step latency (Tick(k) sent → RigOutput(k)
-received, on the supervisor's clock) p50 / p99 and the per-hop medians of each, and the
-difference. Needs root (``ip netns``); ``--router`` puts an ``rths router`` in the hub and every
-process in client mode.
+namespace, joined by veth pairs (real TCP through a kernel IP hop; ``tests/support/netlab.py``),
+once with every process on loopback. Prints the whole-step latency (Tick(k) sent → RigOutput(k)
+received, on the supervisor's clock) p50 / p99 and the per-hop medians of each, and the difference.
+Needs root (``ip netns``); ``--router`` puts an ``rths router`` in the hub and every process in
+client mode.
 
     python bench/multihost.py [--duration 4] [--router] [--json]
 """
@@ -23,11 +23,11 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from daemon.config import config_from_mapping  # noqa: E402
-from daemon.fault_injection import fault_config  # noqa: E402
-from daemon.logs.reader import LogReader  # noqa: E402
+from daemon.config.root import config_from_mapping  # noqa: E402
+from daemon.log.reader import LogReader  # noqa: E402
 from daemon.loop.launcher import run_loop  # noqa: E402
-from daemon.netlab import NetnsLab, run_across, unavailable  # noqa: E402
+from tests.support.fault_injection import fault_config  # noqa: E402
+from tests.support.netlab import NetnsLab, run_across, unavailable  # noqa: E402
 
 HOPS = ("lat_numerical_us", "lat_controller_us", "lat_rig_us", "lat_return_us", "lat_step_us")
 

@@ -21,7 +21,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from daemon.recorder import Recorder
+from daemon.log.recorder import Recorder
 from messages.records import StepRecord
 
 

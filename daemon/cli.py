@@ -2,7 +2,7 @@
 
 Commands live in :mod:`daemon.commands` modules, each exposing a ``register(app)`` that adds its
 commands or sub-apps. A user's mistake (an :class:`~daemon.errors.RthsError`) is printed without a
-traceback and sets the exit code named in :mod:`daemon.exitcodes`.
+traceback and sets the exit code named in :mod:`daemon.errors`.
 """
 
 from __future__ import annotations
@@ -15,9 +15,8 @@ from rich.markup import escape
 
 from daemon import __version__
 from daemon.commands import register_all
-from daemon.console import err_console
-from daemon.errors import RthsError
-from daemon.exitcodes import ExitCode
+from daemon.commands.console import err_console
+from daemon.errors import ExitCode, RthsError
 
 __all__ = ["app", "main"]
 

@@ -1,4 +1,5 @@
-"""Error hierarchy of rths: one root, each error knowing its exit code and its user message.
+"""Exit codes and the error hierarchy of rths: one root, each error knowing its exit code and
+its user message.
 
 A :class:`RthsError` is a user-facing condition (bad input, a missing file, a fault); the
 command line prints its message without a traceback and exits with :attr:`RthsError.exit_code`.
@@ -6,9 +7,29 @@ command line prints its message without a traceback and exits with :attr:`RthsEr
 
 from __future__ import annotations
 
-from daemon.exitcodes import ExitCode
+from enum import IntEnum
 
-__all__ = ["ConfigError", "FieldError", "InputError", "RthsError"]
+__all__ = ["ConfigError", "ExitCode", "FieldError", "InputError", "RthsError"]
+
+
+class ExitCode(IntEnum):
+    """Exit status of every ``rths`` command."""
+
+    OK = 0
+    FAILURE = 1
+    """An unexpected internal failure (a bug): a traceback was logged."""
+    USAGE = 2
+    """Bad input from the user: config, option, file, model folder. Nothing was started."""
+    STARTUP_FAILURE = 3
+    """A node, the transport or the hardware failed to come up."""
+    ABORTED = 4
+    """A run was aborted by the supervisor's deadline policy; the rig was stopped safely."""
+    FAULT = 5
+    """A fault during a run (a node vanished, an interlock tripped); the rig was stopped safely."""
+    CHECK_FAILED = 6
+    """``rths doctor``: a check of the machine failed (the table names it)."""
+    INTERRUPTED = 130
+    """Stopped by the user (Ctrl-C / SIGTERM) before the planned end; logs were finished."""
 
 
 class RthsError(Exception):

@@ -8,7 +8,8 @@ damper (:class:`~substructures.params.DamperLaw`) on the grid of
 :class:`~substructures.rig.damper_laws.DamperBank` in the loop, by
 :func:`~substructures.train_bridge.simulate`, and returns the dataset rows of DESIGN.md's step
 semantics: ``inputs[k] = [F_ss(k−1) (N), r(k) (m)]``, ``outputs[k] = [u_ss (m), a_body (m/s²),
-v_body (m/s), v_bogie (m/s)]``. No I/O here: :mod:`daemon.dataset_build` writes the folder.
+v_body (m/s), v_bogie (m/s)]``. No I/O here: :mod:`daemon.workflows.dataset_build` writes the
+folder.
 
 Conditions are numbered temperature-major, ``i = i_T·n_grades + i_grade``; condition i draws its
 irregularity with seed ``irregularity_seed_base + i``. The split is stratified by temperature

@@ -3,8 +3,8 @@
 Every physical model in :mod:`substructures` takes one of these frozen pydantic models as its
 parameters. They carry the defaults that reproduce the seed paper (Guo, Zhang, Hu & Wang 2022)
 and the values gathered in ``shared/reference/domain.md``; the daemon's configuration
-(:mod:`daemon.config`) composes them, so a TOML file can override any field and an invalid value
-is rejected with its field path.
+(:mod:`daemon.config.root`) composes them, so a TOML file can override any field and an invalid
+value is rejected with its field path.
 
 Units are SI throughout (m, s, N, kg, A, rad); the unit of each field is in its description.
 """

@@ -10,8 +10,8 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
+from daemon.commands.console import console
 from daemon.commands.options import JsonOption
-from daemon.console import console
 
 __all__ = ["register"]
 
@@ -64,7 +64,7 @@ def generate(
     TLS). Keys are written mode 0600. Example for a supervisor at 10.0.0.1 and a rig machine at
     10.0.0.3: rths certs generate --out /etc/rths/certs --host 10.0.0.1 --host 10.0.0.3.
     """
-    from daemon.security.certs import generate_certificates
+    from daemon.transport.certs import generate_certificates
 
     res = generate_certificates(
         out,
@@ -99,7 +99,7 @@ def show(
     as_json: JsonOption = False,
 ) -> None:
     """Print each certificate's name, issuer, validity (days left) and addresses."""
-    from daemon.security.certs import read_certificate
+    from daemon.transport.certs import read_certificate
 
     now = dt.datetime.now(dt.timezone.utc)
     infos = [read_certificate(f) for f in files]

@@ -6,9 +6,9 @@ import json
 
 import typer
 
+from daemon.commands.console import console
 from daemon.commands.options import ConfigOption, JsonOption
-from daemon.config import load_config
-from daemon.console import console
+from daemon.config.root import load_config
 
 __all__ = ["register"]
 

@@ -18,9 +18,9 @@ from rich.progress import (
 )
 from rich.table import Table
 
+from daemon.commands.console import console, err_console
 from daemon.commands.options import ConfigOption, JsonOption
-from daemon.config import load_config
-from daemon.console import console, err_console
+from daemon.config.root import load_config
 
 __all__ = ["dataset_summary", "register"]
 
@@ -113,7 +113,7 @@ def build(
     irregularity (m); outputs u_ss (m), a_body (m/s²), v_body (m/s), v_bogie (m/s). Nothing is
     written on an error.
     """
-    from daemon.dataset_build import build_dataset, quick_config
+    from daemon.workflows.dataset_build import build_dataset, quick_config
 
     cfg = load_config(config)
     if quick:
@@ -200,7 +200,7 @@ def build(
 def dataset_summary(path: Path, *, verify: bool = False) -> dict[str, Any]:
     """A dataset's manifest summary (JSON-ready); ``verify`` also reads the arrays and checks
     the content hash."""
-    from daemon.dataset_io import read_dataset, read_manifest
+    from daemon.store.dataset import read_dataset, read_manifest
 
     m = read_manifest(path)
     if verify:

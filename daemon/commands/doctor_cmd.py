@@ -10,10 +10,9 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
+from daemon.commands.console import console, err_console
 from daemon.commands.options import ConfigOption, JsonOption
-from daemon.console import console, err_console
-from daemon.errors import RthsError
-from daemon.exitcodes import ExitCode
+from daemon.errors import ExitCode, RthsError
 
 __all__ = ["register"]
 
@@ -21,8 +20,8 @@ _STYLE = {"pass": "green", "warn": "yellow", "fail": "bold red"}
 
 
 def _run(*, config: Path | None, as_json: bool, timeout: float) -> int:
-    from daemon.config import load_config
-    from daemon.doctor import run_doctor
+    from daemon.config.root import load_config
+    from daemon.workflows.doctor import run_doctor
 
     label = str(config) if config is not None else "bundled defaults"
     cfg, error = None, None

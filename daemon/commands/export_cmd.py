@@ -9,14 +9,14 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
+from daemon.commands.console import console, err_console
 from daemon.commands.logs_cmd import LogArg, progress_bar, quiet_reader
 from daemon.commands.options import JsonOption
-from daemon.console import console, err_console
 from daemon.errors import InputError
-from daemon.logs.columns import time_window
-from daemon.logs.export import FORMATS, export_log
-from daemon.logs.plot import plot_log
-from daemon.logs.reader import LogReader
+from daemon.log.columns import time_window
+from daemon.log.export import FORMATS, export_log
+from daemon.log.plot import plot_log
+from daemon.log.reader import LogReader
 
 __all__ = ["EndOption", "StartOption", "TopicsOption", "register", "split_topics"]
 

@@ -13,11 +13,11 @@ import typer
 from rich.progress import BarColumn, DownloadColumn, Progress, TimeRemainingColumn
 from rich.table import Table
 
+from daemon.commands.console import console, err_console
 from daemon.commands.options import JsonOption
-from daemon.console import console, err_console
-from daemon.logs.reader import LogReader
-from daemon.logs.recover import recover
-from daemon.logs.summary import LogSummary, summarize
+from daemon.log.reader import LogReader
+from daemon.log.recover import recover
+from daemon.log.summary import LogSummary, summarize
 
 __all__ = ["LogArg", "progress_bar", "quiet_reader", "register"]
 

@@ -18,9 +18,9 @@ from rich.progress import (
 )
 from rich.table import Table
 
+from daemon.commands.console import console, err_console
 from daemon.commands.options import ConfigOption, JsonOption
-from daemon.config import load_config
-from daemon.console import console, err_console
+from daemon.config.root import load_config
 from daemon.errors import InputError
 from substructures.features import OUTPUT_FEATURES
 
@@ -76,7 +76,7 @@ def train(
     """
     import torch
 
-    from daemon.lstm_training import run_training
+    from daemon.workflows.training import run_training
 
     cfg = load_config(config).lstm
     changes: dict[str, Any] = {}
@@ -203,7 +203,7 @@ def evaluate(
     distribution (pointwise and per-sample peak, domain.md §6) with the fraction within ±5 %
     and ±10 %. The ARX baseline is identified on the same dataset's training split.
     """
-    from daemon.lstm_evaluation import run_evaluation
+    from daemon.workflows.evaluation import run_evaluation
 
     if windowed < 0:
         raise InputError(f"--windowed must be 0 (off) or a window in steps, got {windowed}")

@@ -17,8 +17,8 @@ import typer
 from pydantic import ValidationError
 from rich.table import Table
 
+from daemon.commands.console import console
 from daemon.commands.options import JsonOption
-from daemon.console import console
 from daemon.errors import InputError
 from substructures.params import SimplySupportedBeamParams
 

@@ -15,9 +15,9 @@ import numpy as np
 import typer
 from rich.table import Table
 
+from daemon.commands.console import console, err_console
 from daemon.commands.options import ConfigOption, JsonOption
-from daemon.config import RthsConfig, load_config
-from daemon.console import console, err_console
+from daemon.config.root import RthsConfig, load_config
 from daemon.errors import InputError
 
 __all__ = ["collect_model_info", "info", "register"]
@@ -249,7 +249,7 @@ def info(
     cfg = load_config(config)
     data = collect_model_info(cfg, shape_step=shape_step, n_shapes=shapes)
     if plot is not None:
-        from daemon.mode_plot import save_mode_shapes_png
+        from daemon.workflows.mode_plot import save_mode_shapes_png
         from substructures.bridge.build import build_bridge
 
         bridge = build_bridge(cfg.bridge, gravity=cfg.simulation.gravity)

@@ -14,14 +14,14 @@ import typer
 from rich.progress import BarColumn, Progress, TextColumn
 from rich.table import Table
 
+from daemon.commands.console import console, err_console
 from daemon.commands.export_cmd import TopicsOption, split_topics
 from daemon.commands.logs_cmd import LogArg, progress_bar, quiet_reader
 from daemon.commands.options import ConfigOption, JsonOption
-from daemon.console import console, err_console
-from daemon.logs.columns import SIGNALS, TIMING, check_step_fields
-from daemon.logs.compare import SignalDeviation, diff_logs
-from daemon.logs.reader import LogMessage, LogReader
-from daemon.logs.replay import (
+from daemon.log.columns import SIGNALS, TIMING, check_step_fields
+from daemon.log.compare import SignalDeviation, diff_logs
+from daemon.log.reader import LogMessage, LogReader
+from daemon.log.replay import (
     PlaybackControl,
     Player,
     PlayOptions,
@@ -30,7 +30,7 @@ from daemon.logs.replay import (
     wait_for_subscribers,
     zenoh_publisher,
 )
-from daemon.logs.resimulate import ResimReport, resimulate
+from daemon.log.resimulate import ResimReport, resimulate
 
 __all__ = ["register"]
 
@@ -86,10 +86,10 @@ def _play(
 ) -> PlayReport:
     from pydantic import ValidationError
 
-    from daemon.config import field_errors, load_config
+    from daemon.config.root import field_errors, load_config
     from daemon.errors import ConfigError, InputError
     from daemon.loop.settings import ZenohConfig
-    from daemon.loop.transport import (
+    from daemon.transport.session import (
         check_listen_free,
         open_session,
         resolve_listen,
@@ -242,7 +242,7 @@ def replay_cmd(
     with quiet_reader():
         reader = LogReader(log)
         if resim:
-            from daemon.config import load_config
+            from daemon.config.root import load_config
 
             cfg = load_config(config) if config is not None else None
             with progress_bar(reader.file_size, "re-simulating", as_json) as progress:

@@ -13,9 +13,9 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
+from daemon.commands.console import console, err_console
 from daemon.commands.options import ConfigOption, JsonOption
-from daemon.config import load_config
-from daemon.console import console, err_console
+from daemon.config.root import load_config
 from daemon.errors import InputError
 
 __all__ = ["register"]

@@ -10,9 +10,9 @@ from typing import Annotated
 
 import typer
 
+from daemon.commands.console import console, err_console
 from daemon.commands.options import ConfigOption, JsonOption
-from daemon.config import RthsConfig, config_from_mapping, load_config
-from daemon.console import console, err_console
+from daemon.config.root import RthsConfig, config_from_mapping, load_config
 from daemon.errors import InputError
 
 __all__ = ["register"]
@@ -158,14 +158,14 @@ def node(
     cfg = load_config(config)
     eps = list(connect) if connect else None
     if eps is None and cfg.zenoh.connect is None and not cfg.zenoh.routers:
-        from daemon.loop.transport import _split
+        from daemon.transport.session import _split
 
         if all((p := _split(ep)) is not None and p[2] == 0 for ep in cfg.zenoh.listen):
             raise InputError(
                 "no endpoint to reach the supervisor: give --connect or a fixed port in "
                 "zenoh.listen / zenoh.connect"
             )
-    from daemon.security.checks import check_transport
+    from daemon.transport.checks import check_transport
 
     check_transport(cfg.zenoh, cfg.zenoh.node_listen)  # before any session: TLS files, routers
     handler = logging.StreamHandler(sys.stderr)

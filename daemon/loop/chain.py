@@ -27,7 +27,7 @@ from substructures.controller.metrics import (
 )
 
 if TYPE_CHECKING:
-    from daemon.config import RthsConfig
+    from daemon.config.root import RthsConfig
     from daemon.loop.steps import LstmBackend, PhysicsBackend
 
 __all__ = ["ChainResult", "accuracy", "run_chain"]

@@ -25,17 +25,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
-from daemon.errors import InputError
-from daemon.exitcodes import ExitCode
+from daemon.errors import ExitCode, InputError
 from daemon.loop.preflight import check_record_path, preflight
 from daemon.loop.supervisor import RunOutcome, StopFlags, Supervisor
-from daemon.loop.transport import resolve_listen
+from daemon.transport.session import resolve_listen
 from messages.codes import Reason
 from messages.keys import new_run_id, validate_run_id
 
 if TYPE_CHECKING:
-    from daemon.config import RthsConfig
-    from daemon.recorder import RecorderStats
+    from daemon.config.root import RthsConfig
+    from daemon.log.recorder import RecorderStats
 
 __all__ = ["Child", "RunResult", "capture_signals", "run_loop"]
 
@@ -187,7 +186,7 @@ def run_loop(
     ConfigError, InputError
         The run cannot start (nothing was started).
     """
-    from daemon.recorder import Attachment, Recorder
+    from daemon.log.recorder import Attachment, Recorder
     from messages.records import ATTACH_CONFIG
 
     try:

@@ -41,16 +41,16 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, ClassVar
 
-from daemon.exitcodes import ExitCode
+from daemon.errors import ExitCode
 from daemon.loop.rt import apply_rt, freeze_gc, thaw_gc
-from daemon.loop.transport import loop_publisher, open_session, set_runtime_env, zenoh_config
+from daemon.transport.session import loop_publisher, open_session, set_runtime_env, zenoh_config
 from messages.codes import CommandAction, MessageType, NodeState, Reason, Severity
 from messages.definitions import Command, Event, Message, Status
 from messages.keys import NODE_IDS, SUPERVISOR, Keys
 from messages.wire import Decoded, Decoder, DecodeStats, Encoder, Rejection
 
 if TYPE_CHECKING:
-    from daemon.config import RthsConfig
+    from daemon.config.root import RthsConfig
 
 __all__ = ["LoopNode", "NodeRunner", "ReturnType", "StepFaultError", "run_node"]
 

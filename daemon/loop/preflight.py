@@ -1,10 +1,10 @@
 """Checks of a run that need the machine, done before any process starts.
 
-The configuration itself is validated when it is loaded (:mod:`daemon.config`: unknown
+The configuration itself is validated when it is loaded (:mod:`daemon.config.root`: unknown
 backend, unstable plant, deadline longer than the period). Here: the run fits the route, the
 LSTM model folder exists and matches the step, the supervisor's listen port is free, nodes on
 other hosts can reach the supervisor, the TLS files are valid and the routers answer
-(:func:`daemon.security.checks.check_transport`), and the log file can be created.
+(:func:`daemon.transport.checks.check_transport`), and the log file can be created.
 """
 
 from __future__ import annotations
@@ -14,11 +14,11 @@ from typing import TYPE_CHECKING
 
 from daemon.errors import ConfigError, FieldError, InputError
 from daemon.loop.steps import route_steps
-from daemon.loop.transport import _split, check_listen_free
-from daemon.security.checks import check_transport
+from daemon.transport.checks import check_transport
+from daemon.transport.session import _split, check_listen_free
 
 if TYPE_CHECKING:
-    from daemon.config import RthsConfig
+    from daemon.config.root import RthsConfig
 
 __all__ = ["check_record_path", "preflight"]
 
@@ -57,7 +57,7 @@ def preflight(cfg: RthsConfig, source: str = "configuration") -> None:
 
 
 def _check_model(cfg: RthsConfig) -> list[FieldError]:
-    from daemon.model_store import default_model_path, load_model, trained_physics_fields
+    from daemon.store.model import default_model_path, load_model, trained_physics_fields
 
     path = cfg.numerical.model or default_model_path()
     if not Path(path).is_dir():

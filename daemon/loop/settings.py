@@ -1,12 +1,12 @@
 """Configuration sections of the real-time loop: ``[loop]``, ``[zenoh]``, ``[numerical]``,
 ``[controller]``, ``[rig]``, ``[rt]`` and ``[record]``.
 
-Each is a frozen pydantic model composed into :class:`~daemon.config.RthsConfig`; physics
+Each is a frozen pydantic model composed into :class:`~daemon.config.root.RthsConfig`; physics
 parameters stay in :mod:`substructures.params` (the plant and the ATS compensator are
 :class:`~substructures.params.ActuatorParams` and :class:`~substructures.params.AtsParams`; the
 MR damper is the top-level ``[damper]`` section, the front damper's law ``rig.law``).
 Checks that need two sections (a deadline against the step rate) are in
-:func:`daemon.config.check_cross_fields`; checks that need the machine (a port in use, a model
+:func:`daemon.config.root.check_cross_fields`; checks that need the machine (a port in use, a model
 folder) in :func:`daemon.loop.preflight.preflight`.
 """
 
@@ -19,7 +19,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 from pydantic_core import PydanticCustomError
 
 from daemon.rig.settings import InterlockLimits, OpenFrescoSettings, UdpSettings
-from daemon.security.settings import AccessControlConfig, TlsConfig
+from daemon.transport.settings import AccessControlConfig, TlsConfig
 from substructures.params import ActuatorParams, AtsParams, DamperLaw, SkyhookParams
 
 __all__ = [
@@ -199,7 +199,7 @@ class ZenohConfig(_Section):
 
     @model_validator(mode="after")
     def _security(self) -> ZenohConfig:
-        from daemon.security.zenoh_security import endpoint_errors
+        from daemon.transport.security import endpoint_errors
 
         problems = endpoint_errors(self)
         if self.mode == "client" and not self.routers:
@@ -215,7 +215,7 @@ class ZenohConfig(_Section):
                     "step 0 when tried); leave it off in peer mode",
                 ),
             )
-        if problems:  # reported at their own location by daemon.config.field_errors
+        if problems:  # reported at their own location by daemon.config.root.field_errors
             location, value, reason = problems[0]
             raise PydanticCustomError(
                 "cross_field", "{reason}", {"location": location, "value": value, "reason": reason}
@@ -328,7 +328,7 @@ class RigConfig(_Section):
     @model_validator(mode="after")
     def _law_fits_rig(self) -> RigConfig:
         law = self.law
-        # errors of the shape daemon.config.field_errors reports by their own location
+        # errors of the shape daemon.config.root.field_errors reports by their own location
         if self.backend != "virtual" and law.kind == "passive":
             raise PydanticCustomError(
                 "cross_field",

@@ -34,7 +34,7 @@ from substructures.rig.dahl import DahlDamper
 from substructures.rig.damper_laws import DamperBank
 
 if TYPE_CHECKING:
-    from daemon.config import RthsConfig
+    from daemon.config.root import RthsConfig
 
 __all__ = [
     "ControllerStep",
@@ -142,7 +142,7 @@ class LstmBackend:
     """
 
     def __init__(self, cfg: RthsConfig) -> None:
-        from daemon.model_store import default_model_path, load_model, trained_physics_mismatch
+        from daemon.store.model import default_model_path, load_model, trained_physics_mismatch
         from substructures.vehicle import Vehicle
 
         path = cfg.numerical.model or default_model_path()

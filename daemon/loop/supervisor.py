@@ -32,11 +32,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from daemon.exitcodes import ExitCode
+from daemon.errors import ExitCode
 from daemon.loop.pacing import Pacer
 from daemon.loop.policy import ForceHold, MissPolicy
 from daemon.loop.rt import apply_rt, freeze_gc, thaw_gc
-from daemon.loop.transport import loop_publisher, open_session, set_runtime_env, zenoh_config
+from daemon.transport.session import loop_publisher, open_session, set_runtime_env, zenoh_config
 from messages.codes import REASON_TEXT, CommandAction, NodeState, Reason, Severity
 from messages.definitions import (
     Command,
@@ -52,8 +52,8 @@ from messages.records import EventRecord, StatusRecord, step_record
 from messages.wire import Decoded, Decoder, DecodeStats, Encoder
 
 if TYPE_CHECKING:
-    from daemon.config import RthsConfig
-    from daemon.recorder import Recorder
+    from daemon.config.root import RthsConfig
+    from daemon.log.recorder import Recorder
 
 __all__ = ["RunOutcome", "StopFlags", "Supervisor"]
 
@@ -122,7 +122,7 @@ class Supervisor:
     listen
         The supervisor's listen endpoints (ports resolved).
     recorder
-        A started :class:`~daemon.recorder.Recorder`, or None for no log.
+        A started :class:`~daemon.log.recorder.Recorder`, or None for no log.
     progress
         Called as ``progress(steps_done, steps_planned)`` a few times a second.
     children_ok
@@ -375,7 +375,7 @@ class Supervisor:
         self.recorder.add_metadata(META_RT, flat)
         num = out.manifests.get("numerical")
         if num is not None:
-            from daemon.recorder import Attachment
+            from daemon.log.recorder import Attachment
             from messages.records import ATTACH_MANIFEST
 
             data = num.get("model_json")

@@ -11,7 +11,7 @@ on what the rig measured):
 
 A trip (DEACTIVATE) ends the test: the numerical substructure stops, the backend ramps the
 actuator to neutral over ``loop.safe_stop_ramp_s`` while the chain keeps stepping it, then it is
-deactivated. With a :class:`~daemon.recorder.Recorder` every step is written as a
+deactivated. With a :class:`~daemon.log.recorder.Recorder` every step is written as a
 :class:`~messages.records.StepRecord` and every rig event as an
 :class:`~messages.records.EventRecord` — what the supervisor writes in a run. With ``rate_hz``
 the steps are paced on an absolute grid (:class:`~daemon.loop.pacing.Pacer`).
@@ -40,9 +40,9 @@ from messages.records import EventRecord, StepRecord
 from substructures.controller.ats import Ats
 
 if TYPE_CHECKING:
-    from daemon.config import RthsConfig
+    from daemon.config.root import RthsConfig
+    from daemon.log.recorder import Recorder
     from daemon.loop.steps import LstmBackend, PhysicsBackend
-    from daemon.recorder import Recorder
 
 __all__ = ["RigChainResult", "run_rig_chain"]
 

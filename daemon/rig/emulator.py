@@ -59,7 +59,7 @@ from substructures.controller.actuator import Actuator
 from substructures.rig.dahl import DahlDamper
 
 if TYPE_CHECKING:
-    from daemon.config import RthsConfig
+    from daemon.config.root import RthsConfig
 
 __all__ = ["EmulatorStats", "RigEmulator", "RigPhysics"]
 

@@ -45,7 +45,7 @@ from daemon.rig.law import CurrentLaw
 from messages.codes import REASON_TEXT, Reason, RigFlags, Severity
 
 if TYPE_CHECKING:
-    from daemon.config import RthsConfig
+    from daemon.config.root import RthsConfig
     from daemon.rig.settings import InterlockLimits
 
 __all__ = [

@@ -27,7 +27,7 @@ from messages.openfresco import CTRL_SIZES, DAQ_SIZES, Action, encode_sizes, lay
 from messages.rig_udp import UdpRejectReason
 
 if TYPE_CHECKING:
-    from daemon.config import RthsConfig
+    from daemon.config.root import RthsConfig
 
 __all__ = ["OpenFrescoBridge"]
 

@@ -16,7 +16,7 @@ from pydantic import BaseModel
 from daemon.rig.settings import InterlockLimits, OpenFrescoSettings, UdpSettings, VirtualSettings
 
 if TYPE_CHECKING:
-    from daemon.config import RthsConfig
+    from daemon.config.root import RthsConfig
     from daemon.rig.interface import RigBackend
 
 __all__ = [

@@ -33,7 +33,7 @@ from messages.rig_udp import (
 )
 
 if TYPE_CHECKING:
-    from daemon.config import RthsConfig
+    from daemon.config.root import RthsConfig
 
 __all__ = ["UdpBridge"]
 

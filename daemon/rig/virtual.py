@@ -22,7 +22,7 @@ from substructures.controller.lti import LtiStepper, tf
 from substructures.rig.dahl import DahlDamper
 
 if TYPE_CHECKING:
-    from daemon.config import RthsConfig
+    from daemon.config.root import RthsConfig
 
 __all__ = ["VirtualRig", "piston_velocity_stepper"]
 

@@ -27,7 +27,7 @@ __all__ = ["SyntheticDataset", "quarter_car_dataset"]
 
 @dataclass(frozen=True)
 class SyntheticDataset:
-    """Arrays and descriptions in the argument order of ``daemon.dataset_io.write_dataset``."""
+    """Arrays and descriptions in the argument order of ``daemon.store.dataset.write_dataset``."""
 
     inputs: np.ndarray
     outputs: np.ndarray

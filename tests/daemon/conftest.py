@@ -18,7 +18,7 @@ from typing import Any
 
 import pytest
 
-from daemon.recorder import Attachment, Recorder
+from daemon.log.recorder import Attachment, Recorder
 from messages.records import META_RT, EventRecord, StatusRecord, StepRecord
 
 DT_NS = 2_000_000
@@ -159,7 +159,7 @@ def chain_steps(cfg: Any, n_steps: int, mono0: int = 10**12) -> list[StepRecord]
 def physics_config(**sections: dict[str, Any]) -> Any:
     """The default configuration on the simply supported bridge (fast to build), with the
     physics backend (the default is the bundled LSTM, trained for the suspension bridge)."""
-    from daemon.config import RthsConfig, config_from_mapping
+    from daemon.config.root import RthsConfig, config_from_mapping
 
     d = RthsConfig().model_dump(mode="json")
     d["bridge"]["kind"] = "simply_supported"

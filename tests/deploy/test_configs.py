@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from daemon.config import load_config
-from daemon.security.zenoh_security import non_loopback
+from daemon.config.root import load_config
+from daemon.transport.security import non_loopback
 
 DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
 

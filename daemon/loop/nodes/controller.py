@@ -15,7 +15,7 @@ from messages.keys import Keys
 from messages.wire import Decoded, Decoder
 
 if TYPE_CHECKING:
-    from daemon.config import RthsConfig
+    from daemon.config.root import RthsConfig
 
 __all__ = ["ControllerNode"]
 

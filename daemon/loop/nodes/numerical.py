@@ -11,7 +11,7 @@ from messages.definitions import Message, NumericalOutput, Tick
 from messages.keys import Keys
 
 if TYPE_CHECKING:
-    from daemon.config import RthsConfig
+    from daemon.config.root import RthsConfig
 
 __all__ = ["NumericalNode"]
 

@@ -17,7 +17,7 @@ from messages.definitions import ControllerOutput, Message, RigOutput
 from messages.keys import Keys
 
 if TYPE_CHECKING:
-    from daemon.config import RthsConfig
+    from daemon.config.root import RthsConfig
 
 __all__ = ["RigNode"]
 

@@ -11,7 +11,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from daemon.cli import main
-from daemon.logs.plot import FIGURES
+from daemon.log.plot import FIGURES
 
 
 def _err(capsys: pytest.CaptureFixture[str]) -> str:

@@ -9,7 +9,7 @@ import pytest
 from mcap.writer import Writer
 
 from daemon.cli import main
-from daemon.recorder import Attachment, Recorder
+from daemon.log.recorder import Attachment, Recorder
 from messages.records import EventRecord, StepRecord
 
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from daemon.cli import main
-from daemon.dataset_io import write_dataset
+from daemon.store.dataset import write_dataset
 from substructures.lstm.synthetic import quarter_car_dataset
 
 CONFIG = """
@@ -135,9 +135,9 @@ def test_bad_input_is_a_clear_error(files: dict[str, Path], capsys: pytest.Captu
 
 
 def test_auto_rail_delays_come_from_the_dataset(files: dict[str, Path]) -> None:
-    from daemon.config import RthsConfig
-    from daemon.dataset_io import read_dataset
-    from daemon.lstm_training import resolve_params
+    from daemon.config.root import RthsConfig
+    from daemon.store.dataset import read_dataset
+    from daemon.workflows.training import resolve_params
     from substructures.lstm.params import LstmParams
 
     ds = read_dataset(files["ds"])  # synthetic: no vehicle in its config

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from daemon.config import RthsConfig
-from daemon.logs.reader import LogReader
+from daemon.config.root import RthsConfig
+from daemon.log.reader import LogReader
 from daemon.loop.chain import run_chain
 
 

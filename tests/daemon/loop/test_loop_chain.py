@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from daemon.config import RthsConfig, config_from_mapping
+from daemon.config.root import RthsConfig, config_from_mapping
 from daemon.loop.chain import accuracy, run_chain
 from daemon.loop.steps import ControllerStep, PhysicsBackend, RigStep, damper_law
 from substructures.controller.actuator import Actuator
@@ -149,7 +149,7 @@ def test_lstm_backend_sees_the_rail_the_physics_model_sees(
 ) -> None:
     """r(k) of the LSTM backend is the profile under the physics model's front wheelset."""
     from daemon.loop.steps import LstmBackend
-    from daemon.model_store import save_model
+    from daemon.store.model import save_model
     from substructures.lstm.architecture import LstmArchitecture
     from substructures.lstm.normalisation import Normalisation
 

@@ -1,6 +1,6 @@
 """A short RTHS across network namespaces: every node on its own "host", real TCP between them.
 
-The test makes its own namespaces and veth pairs (daemon/netlab.py: a hub namespace with the
+The test makes its own namespaces and veth pairs (tests/support/netlab.py: a hub namespace with the
 supervisor, one namespace per node, the hub routing between them) and removes them whatever
 happens. The run must be clean, every node must listen on its host's address only, and the
 recorded run must equal its offline replay (the network changes timing, never values). The
@@ -17,10 +17,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from daemon.config import RthsConfig, config_from_mapping
-from daemon.fault_injection import fault_config
+from daemon.config.root import RthsConfig, config_from_mapping
 from daemon.loop.launcher import run_loop
-from daemon.netlab import NetnsLab, run_across, unavailable
+from tests.support.fault_injection import fault_config
+from tests.support.netlab import NetnsLab, run_across, unavailable
 
 pytestmark = pytest.mark.zenoh
 
@@ -71,7 +71,7 @@ def test_a_run_through_a_router_with_tls_and_access_control(
     """deploy/multihost.toml's topology: every process a client of `rths router`, mutual TLS,
     access control admitting the bench's certificate name only."""
     pytest.importorskip("cryptography")
-    from daemon.security.certs import generate_certificates
+    from daemon.transport.certs import generate_certificates
 
     lab = NetnsLab(("h1", "h2"), net=79)
     hosts = [lab.hub_ip(h) for h in lab.hosts]

@@ -19,13 +19,13 @@ from typing import Any
 
 import pytest
 
-from daemon.config import RthsConfig, config_from_mapping
-from daemon.fault_injection import RunWatch, fault_config, node_pids
-from daemon.logs.reader import LogReader
-from daemon.loop.transport import resolve_listen
-from daemon.security.zenoh_security import listening_sockets
+from daemon.config.root import RthsConfig, config_from_mapping
+from daemon.log.reader import LogReader
+from daemon.transport.security import listening_sockets
+from daemon.transport.session import resolve_listen
 from messages.definitions import Tick
 from messages.wire import Decoded, Decoder, Encoder, RejectReason, run_tag
+from tests.support.fault_injection import RunWatch, fault_config, node_pids
 
 pytestmark = pytest.mark.zenoh
 

@@ -22,12 +22,12 @@ from typing import Any
 import numpy as np
 import pytest
 
-from daemon.config import RthsConfig, config_from_mapping
-from daemon.logs.reader import LogReader
+from daemon.config.root import RthsConfig, config_from_mapping
+from daemon.log.reader import LogReader
 from daemon.loop.chain import run_chain
 from daemon.loop.launcher import run_loop
 from daemon.loop.steps import LstmBackend, PhysicsBackend
-from daemon.loop.transport import resolve_listen
+from daemon.transport.session import resolve_listen
 from messages.records import ATTACH_CONFIG, ATTACH_MANIFEST, META_RESULT, META_RT
 
 pytestmark = pytest.mark.zenoh
@@ -153,7 +153,7 @@ def test_deadline_policy_aborts_and_holds_the_force(tmp_path: Path) -> None:
 
 
 def _tiny_model(path: Path) -> None:
-    from daemon.model_store import save_model
+    from daemon.store.model import save_model
     from substructures.lstm.architecture import LstmArchitecture
     from substructures.lstm.normalisation import Normalisation
 

@@ -6,10 +6,10 @@ from pathlib import Path
 import pytest
 
 from daemon.cli import main
-from daemon.config import RthsConfig, config_from_mapping
+from daemon.config.root import RthsConfig, config_from_mapping
 from daemon.errors import ConfigError
 from daemon.loop.preflight import preflight
-from daemon.loop.transport import PortInUseError, check_listen_free, resolve_listen
+from daemon.transport.session import PortInUseError, check_listen_free, resolve_listen
 
 
 def _locations(data: dict) -> dict:
@@ -141,7 +141,7 @@ def test_a_session_whose_close_hangs_is_left_after_the_bound(monkeypatch) -> Non
 
     import zenoh
 
-    from daemon.loop.transport import open_session
+    from daemon.transport.session import open_session
 
     release = threading.Event()
 

@@ -8,7 +8,7 @@ from typing import Any
 
 import pytest
 
-from daemon.config import RthsConfig, config_from_mapping
+from daemon.config.root import RthsConfig, config_from_mapping
 from daemon.loop.steps import PhysicsBackend
 from daemon.rig.emulator import RigEmulator
 

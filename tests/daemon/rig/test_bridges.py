@@ -17,10 +17,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-from daemon.config import RthsConfig, config_from_mapping
+from daemon.config.root import RthsConfig, config_from_mapping
+from daemon.log.recorder import Recorder
 from daemon.loop.chain import run_chain
 from daemon.loop.steps import PhysicsBackend
-from daemon.recorder import Recorder
 from daemon.rig.chain import run_rig_chain
 from daemon.rig.emulator import RigEmulator
 from daemon.rig.virtual import VirtualRig
@@ -136,7 +136,7 @@ def test_emulator_killed_mid_run_safe_stop_and_every_step_in_the_mcap(
     # may miss a step now and then before the kill: counted, not fatal)
     assert res.fresh[k - n_wd] and not res.fresh[k - n_wd + 1 : k + 1].any()
     assert (~res.fresh[: k - n_wd + 1]).sum() <= 0.05 * k
-    from daemon.logs.reader import LogReader
+    from daemon.log.reader import LogReader
 
     # detection time: from the kill to the end of the trip step (its tick + the reply timeout)
     tick = {s.step: s.tick_ns for s in LogReader(path).steps()}

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from daemon.config import RthsConfig
+from daemon.config.root import RthsConfig
 from daemon.rig.emulator import RigEmulator, RigPhysics
 from daemon.rig.interface import ReturnType, RigCommand
 from daemon.rig.openfresco import OpenFrescoBridge

@@ -9,7 +9,7 @@ from typing import ClassVar
 import numpy as np
 import pytest
 
-from daemon.config import RthsConfig, config_from_mapping
+from daemon.config.root import RthsConfig, config_from_mapping
 from daemon.rig.interface import LifecycleState, ReturnType, RigBackend, RigCommand
 from daemon.rig.law import CurrentLaw
 from daemon.rig.registry import BACKENDS, backend_class, create_backend

@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from daemon.config import RthsConfig, config_from_mapping
-from daemon.logs.reader import LogReader
+from daemon.config.root import RthsConfig, config_from_mapping
+from daemon.log.reader import LogReader
 from daemon.loop.launcher import run_loop
 from daemon.loop.steps import PhysicsBackend
 from daemon.rig.chain import run_rig_chain

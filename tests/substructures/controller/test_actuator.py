@@ -140,7 +140,7 @@ def test_custom_transfer_function() -> None:
 
 
 def test_a_config_with_an_unstable_plant_fails_to_load() -> None:
-    from daemon.config import config_from_mapping
+    from daemon.config.root import config_from_mapping
     from daemon.errors import ConfigError
 
     bad = {"controller": {"actuator": {"model": "transfer_function", "den": [1.0, -1.0]}}}

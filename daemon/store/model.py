@@ -1,0 +1,348 @@
+"""The model artifact folder (DESIGN.md, "Model artifact"): save it, load it with checks.
+
+A model is a folder holding
+
+- ``weights.safetensors``: the network's float32 tensors, named as
+  :meth:`~substructures.lstm.architecture.LstmArchitecture.tensor_shapes` says;
+- ``model.json``: ``format`` = ``"rths-lstm-model"``, ``format_version`` = 1, ``features``
+  (the feature layout), ``units``, ``dt`` (s, the step the model was trained at),
+  ``architecture``, ``normalisation`` (training-split means and stds, SI units), ``training``
+  (hyper-parameters, history, stop reason), ``dataset`` (content hash and split sizes of the
+  dataset trained on), ``metrics``, ``weights`` (file name and its sha256), ``code_version``.
+
+:func:`load_model` checks every part and names exactly what is wrong. Loading needs NumPy and
+safetensors only; torch is imported only for :meth:`ModelArtifact.network`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from daemon import __version__
+from daemon.errors import InputError
+from daemon.store.manifest import read_json_object
+from substructures.features import FEATURE_UNITS, feature_layout
+from substructures.lstm.architecture import LstmArchitecture
+from substructures.lstm.normalisation import Normalisation
+from substructures.lstm.predictor import StatefulPredictor
+
+if TYPE_CHECKING:
+    from substructures.lstm.network import LstmNet
+
+__all__ = [
+    "MODEL_FORMAT",
+    "MODEL_FORMAT_VERSION",
+    "TRAINED_PHYSICS",
+    "ModelArtifact",
+    "default_model_path",
+    "load_model",
+    "save_model",
+    "trained_physics_fields",
+    "trained_physics_mismatch",
+]
+
+MODEL_FORMAT = "rths-lstm-model"
+MODEL_FORMAT_VERSION = 1
+WEIGHTS = "weights.safetensors"
+MODEL_JSON = "model.json"
+
+
+def default_model_path() -> Path:
+    """The bundled default model, ``daemon/data/model/``."""
+    return Path(__file__).resolve().parents[1] / "data" / "model"
+
+
+@dataclass(frozen=True)
+class ModelArtifact:
+    """A loaded model folder.
+
+    Attributes
+    ----------
+    path : Path
+        The folder.
+    meta : dict
+        The parsed ``model.json``.
+    architecture : LstmArchitecture
+    normalisation : Normalisation
+    arrays : dict of str to ndarray
+        The weights (float32).
+    """
+
+    path: Path
+    meta: dict[str, Any]
+    architecture: LstmArchitecture
+    normalisation: Normalisation
+    arrays: dict[str, np.ndarray]
+
+    @property
+    def dt(self) -> float:
+        """The step the model was trained at (s)."""
+        return float(self.meta["dt"])
+
+    @property
+    def dataset_hash(self) -> str:
+        """Content hash of the dataset it was trained on."""
+        return str(self.meta["dataset"]["content_hash"])
+
+    def predictor(self) -> StatefulPredictor:
+        """A fresh real-time stateful predictor (NumPy)."""
+        return StatefulPredictor(self.architecture, self.arrays, self.normalisation)
+
+    def network(self) -> LstmNet:
+        """The torch network (imports torch)."""
+        from substructures.lstm.network import LstmNet
+
+        return LstmNet.from_arrays(self.architecture, self.arrays)
+
+
+TRAINED_PHYSICS: tuple[str, ...] = ("vehicle", "bridge", "contact", "simulation.speed_kmh")
+"""Configuration the model embodies: a run with other values is outside what it learned (the
+irregularity, the cable temperature and the damper are its inputs, so they may differ)."""
+
+
+def _leaves(value: Any, prefix: str) -> dict[str, Any]:
+    if isinstance(value, dict):
+        out: dict[str, Any] = {}
+        for k, v in value.items():
+            out.update(_leaves(v, f"{prefix}.{k}"))
+        return out
+    return {prefix: value}
+
+
+def trained_physics_fields(
+    meta: Mapping[str, Any], config: Mapping[str, Any]
+) -> list[tuple[str, Any, Any]]:
+    """``(field, value in config, value the model was trained with)`` for every field of
+    :data:`TRAINED_PHYSICS` where ``config`` (a configuration dumped as JSON) differs from the
+    configuration of the model's training dataset; [] if they agree or the model records no
+    dataset configuration (e.g. a synthetic dataset)."""
+    trained = (meta.get("dataset") or {}).get("config") or {}
+    out = []
+    for path in TRAINED_PHYSICS:
+        first, _, rest = path.partition(".")
+        if first not in trained:
+            continue
+        old, new = trained[first], config.get(first)
+        if rest:
+            old, new = (old or {}).get(rest), (new or {}).get(rest)
+        if old == new:
+            continue
+        a, b = _leaves(old, path), _leaves(new, path)
+        for key in sorted(set(a) | set(b)):
+            if a.get(key) != b.get(key):
+                out.append((key, b.get(key), a.get(key)))
+    return out
+
+
+def trained_physics_mismatch(meta: Mapping[str, Any], config: Mapping[str, Any]) -> list[str]:
+    """:func:`trained_physics_fields` as text:
+    ``"bridge.kind: 'simply_supported' (the model: 'suspension')"``."""
+    return [
+        f"{key}: {now!r} (the model: {old!r})"
+        for key, now, old in trained_physics_fields(meta, config)
+    ]
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return "sha256:" + h.hexdigest()
+
+
+def _check_arrays(
+    arrays: Mapping[str, np.ndarray], arch: LstmArchitecture, source: str
+) -> dict[str, np.ndarray]:
+    shapes = arch.tensor_shapes()
+    missing = [k for k in shapes if k not in arrays]
+    extra = sorted(k for k in arrays if k not in shapes)
+    if missing:
+        raise InputError(f"{source}: {WEIGHTS} lacks the tensor(s) {missing}")
+    if extra:
+        raise InputError(f"{source}: {WEIGHTS} has tensor(s) the architecture has not: {extra}")
+    out: dict[str, np.ndarray] = {}
+    for name, shape in shapes.items():
+        arr = np.asarray(arrays[name])
+        if tuple(arr.shape) != shape:
+            raise InputError(
+                f"{source}: tensor {name} has shape {tuple(arr.shape)}; the architecture "
+                f"({arch.num_layers} × {arch.hidden_size}) needs {shape}"
+            )
+        if not np.issubdtype(arr.dtype, np.floating):
+            raise InputError(f"{source}: tensor {name} has dtype {arr.dtype}; expected float32")
+        if not np.isfinite(arr).all():
+            raise InputError(f"{source}: tensor {name} holds NaN or inf")
+        # the linear path's least-squares weights need float64; the network's are float32
+        dtype = np.float64 if name.startswith("linear.") else np.float32
+        out[name] = np.ascontiguousarray(arr, dtype=dtype)
+    return out
+
+
+def save_model(
+    path: str | Path,
+    architecture: LstmArchitecture,
+    arrays: Mapping[str, np.ndarray],
+    normalisation: Normalisation,
+    *,
+    dt: float,
+    dataset: Mapping[str, Any],
+    training: Mapping[str, Any] | None = None,
+    metrics: Mapping[str, Any] | None = None,
+    overwrite: bool = False,
+) -> dict[str, Any]:
+    """Write a model folder and return its ``model.json`` content.
+
+    The weights are written first and ``model.json`` (which names the weights' hash) last,
+    each through a temporary file and a rename, so a folder with a ``model.json`` is complete.
+
+    Parameters
+    ----------
+    path : str or Path
+        The folder; created if absent. Other files in it (a training checkpoint) are kept.
+    architecture, arrays, normalisation
+        The network and the training split's normalisation.
+    dt : float
+        The dataset's step (s).
+    dataset : mapping
+        At least ``content_hash``; e.g. also the path and split sizes.
+    training, metrics : mapping, optional
+        JSON-serialisable records of how it was trained and how well it does.
+    overwrite : bool
+        Replace a model already in the folder.
+
+    Raises
+    ------
+    InputError
+        Weights that do not match the architecture, no dataset hash, or a model exists.
+    """
+    from safetensors.numpy import save_file
+
+    folder = Path(path)
+    source = f"model {folder}"
+    if "content_hash" not in dataset:
+        raise InputError(f"{source}: the dataset's content_hash is needed")
+    checked = _check_arrays(arrays, architecture, source)
+    if normalisation.n_inputs != architecture.input_size:
+        raise InputError(f"{source}: normalisation has {normalisation.n_inputs} inputs")
+    if normalisation.n_outputs != architecture.output_size:
+        raise InputError(f"{source}: normalisation has {normalisation.n_outputs} outputs")
+    if folder.exists() and not folder.is_dir():
+        raise InputError(f"{source}: exists and is not a folder")
+    if (folder / MODEL_JSON).exists() and not overwrite:
+        raise InputError(f"{source}: already holds a model; choose another folder or overwrite")
+    folder.mkdir(parents=True, exist_ok=True)
+    tmp_w = folder / f".{WEIGHTS}.tmp"
+    save_file(checked, str(tmp_w), metadata={"format": MODEL_FORMAT})
+    meta: dict[str, Any] = {
+        "format": MODEL_FORMAT,
+        "format_version": MODEL_FORMAT_VERSION,
+        "features": feature_layout(),
+        "units": dict(FEATURE_UNITS),
+        "dt": float(dt),
+        "architecture": architecture.to_dict(),
+        "normalisation": normalisation.to_dict(),
+        "training": dict(training or {}),
+        "dataset": dict(dataset),
+        "metrics": dict(metrics or {}),
+        "weights": {"file": WEIGHTS, "sha256": _sha256(tmp_w)},
+        "code_version": __version__,
+    }
+    try:
+        text = json.dumps(meta, indent=2, allow_nan=False)
+    except (TypeError, ValueError) as exc:
+        tmp_w.unlink(missing_ok=True)
+        raise InputError(f"{source}: model.json is not JSON-serialisable: {exc}") from None
+    tmp_j = folder / f".{MODEL_JSON}.tmp"
+    tmp_j.write_text(text + "\n", encoding="utf-8")
+    os.replace(tmp_w, folder / WEIGHTS)
+    os.replace(tmp_j, folder / MODEL_JSON)
+    return meta
+
+
+def load_model(path: str | Path) -> ModelArtifact:
+    """Read a model folder, checking format, version, feature layout, weights and shapes.
+
+    Raises
+    ------
+    InputError
+        Naming exactly what is wrong: no such folder, a missing file, invalid JSON, another
+        format or format version, another feature layout, a bad architecture or normalisation,
+        weights that changed since ``model.json`` was written, or a tensor of the wrong name,
+        shape or dtype.
+    """
+    folder = Path(path)
+    source = f"model {folder}"
+    if not folder.is_dir():
+        raise InputError(f"{source}: no such folder")
+    jpath, wpath = folder / MODEL_JSON, folder / WEIGHTS
+    meta = read_json_object(jpath, source, f"not a model folder ({MODEL_JSON} is missing)")
+    if meta.get("format") != MODEL_FORMAT:
+        raise InputError(
+            f"{source}: {MODEL_JSON} has format {meta.get('format')!r}; expected {MODEL_FORMAT!r}"
+        )
+    if meta.get("format_version") != MODEL_FORMAT_VERSION:
+        raise InputError(
+            f"{source}: model format version {meta.get('format_version')!r}; this rths reads "
+            f"version {MODEL_FORMAT_VERSION}"
+        )
+    if meta.get("features") != feature_layout():
+        raise InputError(
+            f"{source}: feature layout {meta.get('features')!r}; rths needs {feature_layout()!r}"
+        )
+    for key in ("dt", "architecture", "normalisation", "dataset", "weights"):
+        if key not in meta:
+            raise InputError(f"{source}: {MODEL_JSON} lacks the key {key!r}")
+    try:
+        arch = LstmArchitecture.from_dict(dict(meta["architecture"]))
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{source}: bad architecture in {MODEL_JSON}: {exc}") from None
+    layout = feature_layout()
+    if arch.output_size != len(layout["outputs"]):
+        raise InputError(
+            f"{source}: architecture has {arch.output_size} outputs; the feature layout needs "
+            f"{len(layout['outputs'])}"
+        )
+    try:
+        norm = Normalisation.from_dict(dict(meta["normalisation"]))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"{source}: bad normalisation in {MODEL_JSON}: {exc}") from None
+    if norm.n_inputs != arch.input_size or norm.n_outputs != arch.output_size:
+        raise InputError(
+            f"{source}: normalisation has {norm.n_inputs} inputs and {norm.n_outputs} outputs; "
+            f"the architecture has {arch.input_size} and {arch.output_size}"
+        )
+    if not isinstance(meta["dataset"], dict) or "content_hash" not in meta["dataset"]:
+        raise InputError(f"{source}: {MODEL_JSON} does not record the dataset's content_hash")
+    try:
+        dt = float(meta["dt"])
+    except (TypeError, ValueError):
+        raise InputError(f"{source}: dt {meta['dt']!r} is not a number") from None
+    if not dt > 0:
+        raise InputError(f"{source}: dt {dt} s is not positive")
+    if not wpath.is_file():
+        raise InputError(f"{source}: {WEIGHTS} is missing")
+    expected = meta["weights"].get("sha256") if isinstance(meta["weights"], dict) else None
+    actual = _sha256(wpath)
+    if expected != actual:
+        raise InputError(
+            f"{source}: {WEIGHTS} does not match {MODEL_JSON} (sha256 {actual}, expected "
+            f"{expected}): the weights were replaced or damaged"
+        )
+    from safetensors import SafetensorError
+    from safetensors.numpy import load_file
+
+    try:
+        arrays = load_file(str(wpath))
+    except (SafetensorError, OSError, ValueError) as exc:
+        raise InputError(f"{source}: {WEIGHTS} cannot be read: {exc}") from None
+    checked = _check_arrays(arrays, arch, source)
+    return ModelArtifact(folder, meta, arch, norm, checked)

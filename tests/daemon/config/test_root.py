@@ -1,0 +1,60 @@
+"""Configuration loading: defaults, overrides, and errors naming field, value and reason."""
+
+from pathlib import Path
+
+import pytest
+
+from daemon.cli import main
+from daemon.config.root import RthsConfig, load_config
+from daemon.errors import ConfigError
+
+
+def test_defaults_reproduce_the_seed() -> None:
+    cfg = RthsConfig()
+    assert cfg.simulation.speed_kmh == 250.0
+    assert cfg.simulation.output_rate_hz == 500.0
+    assert cfg.dataset.n_conditions == 135
+    assert cfg.bridge.suspension.main_span == 660.0
+    assert cfg.vehicle.half_bogie_spacing == 8.75
+
+
+def test_toml_overrides(tmp_path: Path) -> None:
+    f = tmp_path / "c.toml"
+    f.write_text('[simulation]\nspeed_kmh = 300.0\n[bridge]\nkind = "simply_supported"\n')
+    cfg = load_config(f)
+    assert cfg.simulation.speed_kmh == 300.0
+    assert cfg.bridge.kind == "simply_supported"
+    assert cfg.vehicle == RthsConfig().vehicle
+
+
+def test_every_bad_field_is_reported(tmp_path: Path) -> None:
+    f = tmp_path / "bad.toml"
+    f.write_text("[vehicle]\ncar_body_mass = -1\ntypo = 3\n[simulation]\nspeed_kmh = 0\n")
+    with pytest.raises(ConfigError) as info:
+        load_config(f)
+    locs = {e.location: e for e in info.value.errors}
+    assert set(locs) == {"vehicle.car_body_mass", "vehicle.typo", "simulation.speed_kmh"}
+    assert locs["vehicle.car_body_mass"].value == -1
+    assert "greater than 0" in locs["vehicle.car_body_mass"].reason
+    assert locs["vehicle.typo"].reason == "unknown field"
+
+
+def test_missing_and_malformed_files(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="no such file"):
+        load_config(tmp_path / "none.toml")
+    f = tmp_path / "x.toml"
+    f.write_text("[vehicle\n")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_config(f)
+
+
+def test_cli_exit_code_2_without_traceback(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    f = tmp_path / "bad.toml"
+    f.write_text("[dataset]\ntemperatures_degc = []\n")
+    assert main(["config", "check", "--config", str(f)]) == 2
+    err = capsys.readouterr().err
+    assert "dataset.temperatures_degc" in err
+    assert "Traceback" not in err
+    assert main(["config", "check"]) == 0

@@ -1,0 +1,111 @@
+"""Fault injection with real processes: each case starts a run, injects one fault, and asserts
+what the bench must do (tests/support/fault_injection.py has the expectations; bench/faults.py
+runs the whole matrix and prints the detection times).
+
+The default suite runs a representative part of the matrix, one run each: every process
+flooded at once with malformed payloads, the rig killed, the numerical node hung, the supervisor
+killed, the supervisor hung. Hang detection is set to 150 steps (300 ms) here, because this
+shared VM pauses single processes for ~50 ms every few seconds and a tighter limit would call
+those hangs; the outcomes do not depend on it. bench/faults.py measures the detection times
+with hang_steps = 20 against the 50 ms target.
+"""
+
+from __future__ import annotations
+
+import json
+import random
+from pathlib import Path
+
+import pytest
+
+from messages.definitions import ControllerOutput, Event, NumericalOutput, RigOutput, Status, Tick
+from messages.wire import Decoder, Rejection, RejectReason
+from tests.support.fault_injection import (
+    MALFORMED_KINDS,
+    NODES,
+    CaseResult,
+    FaultCase,
+    malformed_payload,
+    run_case,
+)
+
+EXPECTED_REASON = {
+    "wrong_size": RejectReason.WRONG_SIZE,
+    "truncated": RejectReason.TRUNCATED,
+    "wrong_version": RejectReason.WRONG_VERSION,
+    "wrong_type": RejectReason.UNEXPECTED_TYPE,
+    "wrong_run": RejectReason.WRONG_RUN,
+    "nan": RejectReason.NON_FINITE,
+    "pos_inf": RejectReason.NON_FINITE,
+    "neg_inf": RejectReason.NON_FINITE,
+    "past_step": RejectReason.PAST_STEP,
+    "future_step": RejectReason.FUTURE_STEP,
+}
+
+
+@pytest.mark.parametrize("cls", [Tick, NumericalOutput, ControllerOutput, RigOutput, Event, Status])
+@pytest.mark.parametrize("kind", MALFORMED_KINDS)
+def test_every_flood_payload_is_rejected_for_its_reason(cls: type, kind: str) -> None:
+    """A node decodes its input for exactly the step it expects: each payload fails one check."""
+    rng = random.Random(kind)
+    expected = 1234
+    dec = Decoder("bench-a-1", (cls,))
+    for _ in range(20):
+        data = malformed_payload(kind, cls, "bench-a-1", expected, rng)
+        res = dec.decode(data, expected, expected)
+        assert isinstance(res, Rejection), (kind, res)
+        if kind in EXPECTED_REASON:
+            assert res.reason is EXPECTED_REASON[kind], (kind, res)
+    assert dec.stats.rejected() == 20 and dec.stats.accepted == 0
+
+
+HANG = 150
+
+
+def _check(res: CaseResult) -> None:
+    assert res.passed, json.dumps(res.as_dict(), indent=2, default=str)
+
+
+pytestmark = pytest.mark.zenoh
+
+
+def test_flooding_every_process_leaves_the_run_untouched(tmp_path: Path) -> None:
+    res = run_case(FaultCase("numerical", "flood"), tmp_path, flood_nodes=NODES, flood_s=1.0,
+                   flood_rate_hz=600.0, hang_steps=HANG)  # fmt: skip
+    _check(res)
+    assert res.exit_code == 0 and res.reason == "COMPLETED"
+    assert res.rate_hz > 500
+    for node in ("numerical", "controller", "rig", "supervisor"):
+        got = res.rejected[node]
+        assert got["rejected"] >= 0.95 * got["sent"] > 0, (node, got)
+
+
+def test_a_killed_rig_is_detected_and_the_actuator_stopped(tmp_path: Path) -> None:
+    res = run_case(FaultCase("rig", "sigkill"), tmp_path, hang_steps=HANG)
+    _check(res)
+    assert res.exit_code == 5 and res.reason == "NODE_VANISHED" and res.fault_node == "rig"
+    assert res.detection_ms is not None and res.detection_ms < 1000.0
+    assert res.steps_recorded == res.steps_ticked and res.log_complete
+
+
+def test_a_hung_numerical_node_is_named_within_hang_steps(tmp_path: Path) -> None:
+    res = run_case(FaultCase("numerical", "sigstop"), tmp_path, hang_steps=HANG)
+    _check(res)
+    assert res.exit_code == 5 and res.reason == "NODE_HUNG" and res.fault_node == "numerical"
+    assert "hung" in res.message
+    assert res.detection_steps is not None and HANG - 2 <= res.detection_steps < HANG + 250
+
+
+def test_a_killed_supervisor_leaves_a_recoverable_log_and_a_stopped_rig(tmp_path: Path) -> None:
+    res = run_case(FaultCase("supervisor", "sigkill"), tmp_path, hang_steps=HANG)
+    _check(res)
+    assert res.exit_code == -9 and res.log_complete is False
+    assert res.steps_recovered == res.steps_recorded and res.steps_recovered
+    assert res.detection_ms is not None and res.detection_ms < 1000.0
+
+
+def test_a_hung_supervisor_makes_the_nodes_stop_the_rig(tmp_path: Path) -> None:
+    res = run_case(FaultCase("supervisor", "sigstop"), tmp_path, hang_steps=HANG)
+    _check(res)
+    assert res.detected_by in ("controller", "rig")
+    assert res.detection_steps is not None and HANG - 2 <= res.detection_steps < HANG + 250

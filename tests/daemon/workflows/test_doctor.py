@@ -1,0 +1,172 @@
+"""rths doctor: the checks, their verdicts on this machine and on broken set-ups, and what rths
+reports when the real-time rights are missing (a process without CAP_SYS_NICE/CAP_IPC_LOCK and
+with RLIMIT_RTPRIO 0), against one given only the limits the systemd units set."""
+
+from __future__ import annotations
+
+import json
+import os
+import resource
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from daemon.cli import main
+from daemon.config.root import config_from_mapping
+from daemon.workflows.doctor import check_cpus, check_disk, check_model, check_security, run_doctor
+
+ROOT = Path(__file__).resolve().parents[3]
+NAMES = [
+    "config",
+    "python",
+    "packages",
+    "clock source",
+    "rt: SCHED_FIFO",
+    "rt: memory lock",
+    "cpu isolation",
+    "cpu governor",
+    "timer",
+    "disk for logs",
+    "security",
+    "zenoh",
+    "model",
+]
+
+
+def _doctor(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, dict]:
+    code = main(["doctor", "--json", "--timeout", "0.5", *args])
+    return code, json.loads(capsys.readouterr().out)
+
+
+@pytest.mark.zenoh
+def test_doctor_on_this_machine(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    os.chdir(tmp_path)  # the disk check looks at ./runs
+    code, rep = _doctor(capsys)
+    by = {c["name"]: c for c in rep["checks"]}
+    assert [c["name"] for c in rep["checks"]] == NAMES
+    for name in ("config", "python", "packages", "zenoh", "security", "disk for logs"):
+        assert by[name]["status"] == "pass", by[name]
+    assert by["clock source"]["data"]["read_ns"] > 0
+    assert by["timer"]["data"]["n"] == 250
+    assert rep["counts"]["fail"] == sum(c["status"] == "fail" for c in rep["checks"])
+    assert code == (0 if rep["ok"] else 6)
+    # the table form names every check
+    assert main(["doctor", "--timeout", "0.5"]) == code
+    out = capsys.readouterr().out
+    assert all(n in out for n in NAMES)
+
+
+@pytest.mark.zenoh
+def test_a_broken_setup_fails_and_exits_6(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[loop]\nrate_hz = -1\n")
+    code, rep = _doctor(capsys, "-c", str(bad))
+    by = {c["name"]: c for c in rep["checks"]}
+    assert code == 6 and not rep["ok"]
+    assert by["config"]["status"] == "fail" and "loop.rate_hz" in by["config"]["detail"]
+    assert by["python"]["status"] == "pass"  # the machine checks still ran
+    # a router that is not there
+    cfg = tmp_path / "routed.toml"
+    cfg.write_text('[zenoh]\nmode = "client"\nrouters = ["tcp/127.0.0.1:9"]\n')
+    code, rep = _doctor(capsys, "-c", str(cfg))
+    z = {c["name"]: c for c in rep["checks"]}["zenoh"]
+    assert code == 6 and z["status"] == "fail" and "tcp/127.0.0.1:9" in z["detail"]
+
+
+def test_model_check_needs_the_model_only_for_the_lstm_backend(tmp_path: Path) -> None:
+    missing = str(tmp_path / "no-model")
+    phys = config_from_mapping({"numerical": {"backend": "physics", "model": missing}})
+    lstm = config_from_mapping({"numerical": {"backend": "lstm", "model": missing}})
+    assert check_model(phys).status == "warn"
+    c = check_model(lstm)
+    assert c.status == "fail" and "no such folder" in c.detail
+
+
+def test_security_warns_when_listening_beyond_loopback_without_tls() -> None:
+    wide = config_from_mapping({"zenoh": {"listen": ["tcp/0.0.0.0:7460"]}})
+    c = check_security(wide)
+    assert c.status == "warn" and "0.0.0.0" in c.detail and "without TLS" in c.detail
+    assert check_security(config_from_mapping({})).status == "pass"
+
+
+def test_cpu_and_disk_checks_flag_impossible_settings(tmp_path: Path) -> None:
+    cfg = config_from_mapping({"rt": {"affinity": {"rig": [4096]}}})
+    c = check_cpus(cfg)
+    assert c.status == "fail" and "4096" in c.detail
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    cfg = config_from_mapping({"record": {"path": str(ro / "runs" / "{run_id}.mcap")}})
+    c = check_disk(cfg)
+    if os.geteuid() == 0 and os.access(ro, os.W_OK):  # root bypasses the mode
+        assert c.status == "pass"
+    else:
+        assert c.status == "fail" and "not writable" in c.detail
+
+
+def _without_rights(code: str, rtprio: int, memlock: str) -> subprocess.CompletedProcess[str]:
+    """Run ``code`` with no capabilities and the given RLIMIT_RTPRIO / RLIMIT_MEMLOCK."""
+    cmd = [
+        "prlimit", f"--rtprio={rtprio}", f"--memlock={memlock}",
+        "setpriv", "--bounding-set=-all", "--inh-caps=-all",
+        sys.executable, "-c", code,
+    ]  # fmt: skip
+    return subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
+
+
+needs_setpriv = pytest.mark.skipif(
+    os.geteuid() != 0 or not (shutil.which("setpriv") and shutil.which("prlimit")),
+    reason="needs root with setpriv and prlimit to drop the rights",
+)
+
+_APPLY = """
+import json
+from daemon.loop.rt import apply_rt
+from daemon.loop.settings import RtConfig
+print(json.dumps([s.as_dict() for s in apply_rt(RtConfig(fifo_priority=50, mlockall=True), 'rig')]))
+"""
+
+
+@needs_setpriv
+def test_what_rths_reports_without_the_rights() -> None:
+    none = _without_rights(_APPLY, 0, "65536")
+    assert none.returncode == 0, none.stderr
+    got = {s["name"]: s for s in json.loads(none.stdout)}
+    assert not got["sched_fifo"]["applied"] and "CAP_SYS_NICE" in got["sched_fifo"]["detail"]
+    assert not got["mlockall"]["applied"] and "RLIMIT_MEMLOCK" in got["mlockall"]["detail"]
+
+
+@needs_setpriv
+def test_the_units_limits_alone_give_the_rights() -> None:
+    """LimitRTPRIO=95 and LimitMEMLOCK=infinity, no capability: SCHED_FIFO and mlockall."""
+    hard_rt = resource.getrlimit(resource.RLIMIT_RTPRIO)[1]
+    hard_mem = resource.getrlimit(resource.RLIMIT_MEMLOCK)[1]
+    if (hard_rt != resource.RLIM_INFINITY and hard_rt < 95) or hard_mem != resource.RLIM_INFINITY:
+        pytest.skip(f"this machine's hard limits (RTPRIO {hard_rt}, MEMLOCK {hard_mem}) are lower")
+    limits = _without_rights(_APPLY, 95, "unlimited")
+    got = {s["name"]: s for s in json.loads(limits.stdout)}
+    assert got["sched_fifo"]["applied"] and got["mlockall"]["applied"], limits.stdout
+
+
+@needs_setpriv
+def test_doctor_reports_missing_rt_rights() -> None:
+    code = (
+        "import json, sys; from daemon.cli import main; "
+        "sys.exit(main(['doctor', '--json', '--timeout', '0.5']))"
+    )
+    res = _without_rights(code, 0, "65536")
+    rep = json.loads(res.stdout)
+    by = {c["name"]: c for c in rep["checks"]}
+    fifo, mem = by["rt: SCHED_FIFO"], by["rt: memory lock"]
+    assert fifo["status"] == "warn" and not fifo["data"]["permitted"]
+    assert "not permitted" in fifo["detail"] and "LimitRTPRIO" in fifo["detail"]
+    assert fifo["data"]["rlimit_rtprio"][0] == 0 and fifo["data"]["cap_sys_nice"] is False
+    assert mem["status"] == "warn" and "LimitMEMLOCK" in mem["detail"]
+    ok = run_doctor(None, "defaults")  # this process: root, every right
+    fifo_here = {c.name: c for c in ok.checks}["rt: SCHED_FIFO"]
+    assert fifo_here.data["permitted"] is True

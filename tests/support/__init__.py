@@ -1,0 +1,1 @@
+"""Test and benchmark harness, not installed with rths: fault injection and network namespaces."""
