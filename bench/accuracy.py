@@ -50,29 +50,36 @@ def _with(cfg: RthsConfig, **over: dict[str, Any]) -> RthsConfig:
 
 
 def _from_log(path: Path, n: int) -> ChainResult:
+    """A recorded run as a chain result (a step whose outputs never came: the nearest earlier)."""
     steps = list(LogReader(path).steps())[:n]
     m = len(steps)
     nan = float("nan")
-
-    def col(name: str) -> np.ndarray:
-        return np.array([getattr(s, name) if getattr(s, name) is not None else nan for s in steps])
-
-    out = np.column_stack([col(k) for k in ("u_ss", "a_body", "v_body", "v_bogie")])
-    ctl = np.column_stack([col(k) for k in ("x_t", "v_t", "u_c", "x_m", "v_m", "a0", "a1", "a2")])
-    rig = np.column_stack(
-        [col(k) for k in ("f_ss", "current_cmd", "current")]
-        + [col("x_m"), col("stroke_velocity")]
-        + [np.zeros(m)]
-    )
-    good = np.all(np.isfinite(out), axis=1) & np.all(np.isfinite(ctl[:, :4]), axis=1)
+    names = (
+        "f_ss_applied", "u_ss", "a_body", "v_body", "v_bogie", "r", "x_t", "v_t", "u_c", "a0",
+        "a1", "a2", "x_m", "v_m", "f_ss", "current_cmd", "current",
+    )  # fmt: skip
+    cols = {
+        k: np.array([getattr(s, k) if getattr(s, k) is not None else nan for s in steps])
+        for k in names
+    }
+    good = np.all([np.isfinite(cols[k]) for k in ("u_ss", "a_body", "v_body", "x_m")], axis=0)
     if not good.any():
-        raise SystemExit(f"{path}: no step has its numerical and controller outputs")
-    if not good.all():  # a step whose messages never arrived: the nearest earlier sample
+        raise SystemExit(f"{path}: no step has its numerical and rig outputs")
+    if not good.all():
         first = int(np.argmax(good))
         idx = np.maximum.accumulate(np.where(good, np.arange(m), first))
-        for arr in (out, ctl, rig):
-            arr[:] = arr[idx]
-    return ChainResult(col("t"), col("f_ss_applied"), out, col("r"), ctl, rig)
+        cols = {k: v[idx] for k, v in cols.items()}
+    last = steps[int(np.flatnonzero(good)[-1])]
+    return ChainResult(
+        time=np.array([s.t for s in steps]),
+        f_applied=cols.pop("f_ss_applied"),
+        observed=np.array([s.ats_observed is not False for s in steps]),
+        fresh=good,
+        flags=np.array([s.rig_flags or 0 for s in steps], dtype=np.int64),
+        rtt_ns=np.zeros(m, dtype=np.int64),
+        ats_final=(last.a0, last.a1, last.a2),  # type: ignore[arg-type]
+        **cols,
+    )
 
 
 def _pct(acc: dict[str, Any]) -> dict[str, Any]:
@@ -109,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         n = backend.n_steps
     n = min(n, ref_backend.n_steps, backend.n_steps)
-    ref = run_chain(ref_cfg, n, reference=True, backend=ref_backend)
+    ref = run_chain(ref_cfg, n, reference=True, numerical=ref_backend)
     out: dict[str, Any] = {"config": str(args.config or "bundled defaults"), "dt_s": cfg.step_dt}
     out["numerical_backend"] = cfg.numerical.backend
     out["law"] = cfg.rig.law.label()
@@ -117,19 +124,20 @@ def main(argv: list[str] | None = None) -> int:
         out["log"] = str(args.log)
         out["hybrid"] = _pct(accuracy(_from_log(args.log, n), ref, cfg.step_dt))
     else:
-        hyb = run_chain(cfg, n, backend=backend)
+        hyb = run_chain(cfg, n, numerical=backend)
         out["hybrid"] = _pct(accuracy(hyb, ref, cfg.step_dt))
         off = _with(cfg, **{"controller.ats": {"enabled": False}})
-        out["uncompensated"] = _pct(accuracy(run_chain(off, n, backend=backend), ref, cfg.step_dt))
+        unc = run_chain(off, n, numerical=backend)
+        out["uncompensated"] = _pct(accuracy(unc, ref, cfg.step_dt))
         onoff = _with(cfg, **{"rig.law": {"kind": "skyhook", "skyhook": {"mode": "on_off"}}})
         ref_oo = run_chain(
             _with(ref_cfg, **{"rig.law": {"kind": "skyhook", "skyhook": {"mode": "on_off"}}}),
             n,
             reference=True,
-            backend=ref_backend,
+            numerical=ref_backend,
         )
         out["on_off_skyhook"] = _pct(
-            accuracy(run_chain(onoff, n, backend=backend), ref_oo, cfg.step_dt)
+            accuracy(run_chain(onoff, n, numerical=backend), ref_oo, cfg.step_dt)
         )
     out["steps"] = n
     out["wall_s"] = time.perf_counter() - t0

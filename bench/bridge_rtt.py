@@ -29,8 +29,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from daemon.config.root import config_from_mapping  # noqa: E402
+from daemon.lifecycle import ReturnType  # noqa: E402
 from daemon.loop.pacing import Pacer  # noqa: E402
-from daemon.rig.interface import ReturnType, RigCommand  # noqa: E402
+from daemon.rig.interface import RigCommand  # noqa: E402
 from daemon.rig.registry import create_backend  # noqa: E402
 
 

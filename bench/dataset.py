@@ -8,7 +8,7 @@ temporary folder (or ``--out``, which must be absent or empty) and prints the wa
 whole build (bridge eigen-analysis, simulation, split, write), of the simulation alone, the
 content hash and the machine's CPU count and load average at the start, since timings on a
 shared machine depend on what else runs. With ``--repeat N`` it builds N times and also
-checks that every build gives the same content hash. Target (issue 2): under 3 minutes for
+checks that every build gives the same content hash. Target: under 3 minutes for
 135 conditions on 2 cores.
 """
 

@@ -14,7 +14,7 @@ In one run, times every step with ``perf_counter_ns``:
   window has filled.
 
 Prints p50 / p99 / p99.9 / max / mean in µs and the ratios windowed / stateful (of p50 and of
-mean), with the targets of issue 3 (stateful p50 ≤ 50 µs, p99 ≤ 150 µs; windowed-260 /
+mean), with the targets (stateful p50 ≤ 50 µs, p99 ≤ 150 µs; windowed-260 /
 stateful ≥ 15×). Inputs are a synthetic quarter-car sample scaled to the model's training
 normalisation. Without ``--model`` the bundled model is used if present, else an untrained
 network of the default architecture (cost does not depend on the weights' values). torch runs

@@ -18,7 +18,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from messages.codes import CommandAction, MessageType, NodeId, NodeState, Reason, Severity
+from messages.codes import CommandAction, LifecycleState, MessageType, NodeId, Reason, Severity
 from messages.definitions import (
     Command,
     ControllerOutput,
@@ -35,12 +35,12 @@ SAMPLES = {
     MessageType.TICK: Tick(0.004, -123.25),
     MessageType.NUMERICAL_OUTPUT: NumericalOutput(1e-3, -0.25, 0.012, -0.03, 2e-4, 55.5, 80.0),
     MessageType.CONTROLLER_OUTPUT: ControllerOutput(
-        1e-3, 0.01, 1.02e-3, 0.98e-3, 0.011, 1.01, 0.025, 3.1e-4, 0.012, -0.03, 12.0
+        1e-3, 0.01, 1.02e-3, 1.01, 0.025, 3.1e-4, 0.012, -0.03, 12.0, 1
     ),
     MessageType.RIG_OUTPUT: RigOutput(950.0, 1.5, 1.45, 0.98e-3, 0.011, 9.0, 5),
     MessageType.COMMAND: Command(CommandAction.SAFE_STOP, Reason.NODE_VANISHED, 0.5),
     MessageType.EVENT: Event(NodeId.RIG, Severity.INTERLOCK, Reason.INTERLOCK_STROKE, 0.05),
-    MessageType.STATUS: Status(NodeId.CONTROLLER, NodeState.RUNNING, 30_000, 7, 150.0),
+    MessageType.STATUS: Status(NodeId.CONTROLLER, LifecycleState.ACTIVE, 30_000, 7, 150.0),
 }
 
 

@@ -14,9 +14,9 @@ The names most code needs are re-exported here.
 
 from messages.codes import (
     CommandAction,
+    LifecycleState,
     MessageType,
     NodeId,
-    NodeState,
     Reason,
     RigFlags,
     Severity,
@@ -60,10 +60,10 @@ __all__ = [
     "EventRecord",
     "Header",
     "Keys",
+    "LifecycleState",
     "Message",
     "MessageType",
     "NodeId",
-    "NodeState",
     "NumericalOutput",
     "Reason",
     "RejectReason",

@@ -12,9 +12,9 @@ from enum import IntEnum, IntFlag
 __all__ = [
     "REASON_TEXT",
     "CommandAction",
+    "LifecycleState",
     "MessageType",
     "NodeId",
-    "NodeState",
     "Reason",
     "RigFlags",
     "Severity",
@@ -134,15 +134,28 @@ class NodeId(IntEnum):
     RECORDER = 5
 
 
-class NodeState(IntEnum):
-    """Lifecycle state of a node (after ros2_control's hardware component lifecycle)."""
+class LifecycleState(IntEnum):
+    """Lifecycle state of a node or a rig backend (after ros2_control's hardware components).
 
-    STARTING = 0
-    READY = 1
-    RUNNING = 2
+    ``UNCONFIGURED`` → configure → ``INACTIVE`` → activate → ``ACTIVE``, each with its inverse
+    (deactivate, cleanup); ``FINALIZED`` after shutdown. A node adds the states of a run's end:
+    ``SAFE_STOPPING`` (the rig on its way to its safe state), ``STOPPED`` (there) and ``FAULT``.
+    """
+
+    UNCONFIGURED = 0
+    """Nothing built, no communication (a node configuring)."""
+    INACTIVE = 1
+    """Configured, the link open; no steps flow (a node up, waiting for the run)."""
+    ACTIVE = 2
+    """Steps flow."""
     SAFE_STOPPING = 3
+    """The rig is being brought to its safe state (actuator to neutral, current to zero)."""
     STOPPED = 4
+    """The rig is in its safe state."""
     FAULT = 5
+    """A fault stopped the node (its rig was stopped safely)."""
+    FINALIZED = 6
+    """Shut down; nothing more happens."""
 
 
 class Severity(IntEnum):

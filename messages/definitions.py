@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Any, ClassVar, TypeVar
 
-from messages.codes import CommandAction, MessageType, NodeId, NodeState, Reason, Severity
+from messages.codes import CommandAction, LifecycleState, MessageType, NodeId, Reason, Severity
 
 __all__ = [
     "MESSAGE_CLASSES",
@@ -105,20 +105,23 @@ class NumericalOutput(Message):
 @_register
 @dataclass(frozen=True, slots=True)
 class ControllerOutput(Message):
-    """controller → rig and supervisor: ATS-compensated command and the actuator's response."""
+    """controller → rig and supervisor: the ATS-compensated command u_c(k) for the rig.
+
+    The rig is the actuator: the displacement it reaches comes back in RigOutput(k), and the
+    controller adapts on it before commanding k+1.
+    """
 
     TYPE: ClassVar[MessageType] = MessageType.CONTROLLER_OUTPUT
     x_t: float = f64("target displacement, u_ss(k)", "m")
     v_t: float = f64("target velocity, v_body − v_bogie", "m/s")
     u_c: float = f64("ATS-compensated actuator command u_c(k)", "m")
-    x_m: float = f64("measured actuator displacement x_m(k)", "m")
-    v_m: float = f64("measured actuator velocity", "m/s")
-    a0: float = f64("ATS coefficient a0 = 1/A (amplitude)", "")
-    a1: float = f64("ATS coefficient a1 = τ/A (delay)", "s")
-    a2: float = f64("ATS coefficient a2 = τ²/(2A)", "s^2")
+    a0: float = f64("ATS coefficient a0 = 1/A (amplitude), as used for u_c(k)", "")
+    a1: float = f64("ATS coefficient a1 = τ/A (delay), as used for u_c(k)", "s")
+    a2: float = f64("ATS coefficient a2 = τ²/(2A), as used for u_c(k)", "s^2")
     v_body: float = f64("car body velocity at the damper, passed on for the skyhook law", "m/s")
     v_bogie: float = f64("front bogie velocity, passed on for the skyhook law", "m/s")
     compute_us: float = f64("time spent computing the step in the node", "us")
+    observed: int = u32("1: the ATS adapted on the rig's x_m(k−1) before u_c(k); 0: it missed")
 
 
 @_register
@@ -166,7 +169,7 @@ class Status(Message):
 
     TYPE: ClassVar[MessageType] = MessageType.STATUS
     node: NodeId = u32("the reporting node, messages.codes.NodeId", NodeId)
-    state: NodeState = u32("lifecycle state, messages.codes.NodeState", NodeState)
+    state: LifecycleState = u32("lifecycle state, messages.codes.LifecycleState", LifecycleState)
     steps: int = u64("steps processed so far")
     rejected: int = u64("inputs rejected by the node's decoder so far")
     compute_max_us: float = f64("longest step computation since the last status", "us")

@@ -17,10 +17,11 @@ import operator
 from dataclasses import MISSING, dataclass, field, fields
 from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
 
-from messages.codes import RigFlags
-
 if TYPE_CHECKING:
-    from messages.wire import Decoded
+    from messages.definitions import Message
+
+    Sent = tuple[int, Message]
+    """A node output and its sender's ``time.monotonic_ns()`` at sending."""
 
 __all__ = [
     "ATTACH_CONFIG",
@@ -120,6 +121,7 @@ class StepRecord(Record):
     a0: float | None = _opt("ATS coefficient a0 = 1/A", "")
     a1: float | None = _opt("ATS coefficient a1 = τ/A", "s")
     a2: float | None = _opt("ATS coefficient a2 = τ²/(2A)", "s^2")
+    ats_observed: bool | None = _opt("the ATS adapted on x_m(k−1) before commanding u_c(k)")
     # rig: MR damper
     f_ss: float | None = _opt("measured front secondary damper force F_ss(k)", "N")
     current_cmd: float | None = _opt("damper current asked for by the semi-active law", "A")
@@ -166,7 +168,7 @@ class StatusRecord(Record):
 
     mono_ns: int = _f("supervisor time.monotonic_ns() when the status was received", "ns")
     node: str = _f("reporting node")
-    state: str = _f("messages.codes.NodeState name")
+    state: str = _f("messages.codes.LifecycleState name")
     steps: int = _f("steps processed so far")
     rejected: int = _f("inputs rejected so far")
     by_reason: dict[str, int] = _f("rejections by messages.wire.RejectReason name")
@@ -243,17 +245,17 @@ def step_record(
     held: bool,
     consecutive_misses: int,
     f_ss_applied: float,
-    numerical: Decoded | None,
-    controller: Decoded | None,
-    rig: Decoded | None,
+    numerical: Sent | None,
+    controller: Sent | None,
+    rig: Sent | None,
     rig_received_ns: int | None,
     wake_late_us: float | None = None,
 ) -> StepRecord:
-    """The :class:`StepRecord` of step k from the decoded messages that arrived for it.
+    """The :class:`StepRecord` of step k from the node outputs that arrived for it.
 
-    Hop latencies are differences of the headers' send times (``time.monotonic_ns()``, one
-    host); a hop whose two ends did not both arrive is left out, as are the signals of a
-    message that did not arrive.
+    Hop latencies are differences of the send times (``time.monotonic_ns()``, one host); a hop
+    whose two ends did not both arrive is left out, as are the signals of a message that did not
+    arrive. The measured x_m, v_m are the rig's (it is the actuator).
 
     Parameters
     ----------
@@ -262,7 +264,7 @@ def step_record(
     deadline_miss, held, consecutive_misses, f_ss_applied
         The supervisor's verdict on the step and the force (N) it passes to step k+1.
     numerical, controller, rig
-        ``(header, msg)`` of NumericalOutput(k), ControllerOutput(k), RigOutput(k), or None.
+        ``(send_ns, msg)`` of NumericalOutput(k), ControllerOutput(k), RigOutput(k), or None.
     rig_received_ns
         When the supervisor received RigOutput(k) (ns, ``time.monotonic_ns()``), or None.
     wake_late_us
@@ -271,30 +273,26 @@ def step_record(
     v: dict[str, Any] = {}
     n_ns = c_ns = r_ns = None
     if numerical is not None:
-        h, m = numerical
-        n_ns = h.send_ns
+        n_ns, m = numerical
         v.update(
             r=m.r, u_ss=m.u_ss, a_body=m.a_body, v_body=m.v_body, v_bogie=m.v_bogie,
             lat_numerical_us=_us(n_ns, tick_ns), compute_numerical_us=m.compute_us,
         )  # fmt: skip
     if controller is not None:
-        h, m = controller
-        c_ns = h.send_ns
+        c_ns, m = controller
         v.update(
-            x_t=m.x_t, v_t=m.v_t, u_c=m.u_c, x_m=m.x_m, v_m=m.v_m, a0=m.a0, a1=m.a1, a2=m.a2,
-            compute_controller_us=m.compute_us,
+            x_t=m.x_t, v_t=m.v_t, u_c=m.u_c, a0=m.a0, a1=m.a1, a2=m.a2,
+            ats_observed=bool(m.observed), compute_controller_us=m.compute_us,
         )  # fmt: skip
         if n_ns is not None:
             v["lat_controller_us"] = _us(c_ns, n_ns)
     if rig is not None:
-        h, m = rig
-        r_ns = h.send_ns
+        r_ns, m = rig
         v.update(
-            f_ss=m.f_ss, current_cmd=m.current_cmd, current=m.current,
-            stroke_velocity=m.stroke_velocity, rig_flags=m.flags, compute_rig_us=m.compute_us,
+            x_m=m.stroke, v_m=m.stroke_velocity, f_ss=m.f_ss, current_cmd=m.current_cmd,
+            current=m.current, stroke_velocity=m.stroke_velocity, rig_flags=m.flags,
+            compute_rig_us=m.compute_us,
         )  # fmt: skip
-        if m.flags & RigFlags.HARDWARE:  # a hardware rig measured x_m(k); the controller had none
-            v.update(x_m=m.stroke, v_m=m.stroke_velocity)
         if c_ns is not None:
             v["lat_rig_us"] = _us(r_ns, c_ns)
         if rig_received_ns is not None:

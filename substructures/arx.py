@@ -26,17 +26,16 @@ from typing import Annotated, Literal
 import numpy as np
 import scipy.linalg
 from numpy.lib.stride_tricks import sliding_window_view
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from substructures.features import model_features
+from substructures.params import Params
 
 __all__ = ["ArxModel", "ArxParams", "ArxSelection", "fit_arx", "identify_arx"]
 
 
-class ArxParams(BaseModel):
+class ArxParams(Params):
     """Orders and regularisation of the ARX baseline (config ``[lstm.baseline]``)."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
 
     output_lags: list[Annotated[int, Field(ge=0, le=64)]] = Field(
         default_factory=lambda: [2, 4, 8],

@@ -25,6 +25,10 @@ __all__ = [
     "DamperLaw",
     "DatasetParams",
     "IrregularityParams",
+    "LoadCellParams",
+    "NonNegative",
+    "Params",
+    "Positive",
     "SimplySupportedBeamParams",
     "SimulationParams",
     "SkyhookParams",
@@ -34,16 +38,22 @@ __all__ = [
 ]
 
 Positive = Annotated[float, Field(gt=0)]
+"""A float > 0 (so finite: NaN fails every bound)."""
 NonNegative = Annotated[float, Field(ge=0)]
+"""A float ≥ 0."""
 
 
-class _Params(BaseModel):
-    """Base: frozen, unknown fields rejected (a typo in a config file is an error)."""
+class Params(BaseModel):
+    """Base of every parameter model and configuration section of rths.
+
+    Frozen (a model is a value) and strict about names: an unknown field is an error, so a typo
+    in a configuration file is reported rather than ignored.
+    """
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
 
-class VehicleParams(_Params):
+class VehicleParams(Params):
     """CRH380A car as a vertical 10-DOF model (seed Table 3; a 2-D car sums the two sides).
 
     Suspension values are per bogie (secondary) and per wheelset (primary) with both sides
@@ -87,7 +97,7 @@ class VehicleParams(_Params):
         return self
 
 
-class SimplySupportedBeamParams(_Params):
+class SimplySupportedBeamParams(Params):
     """A simply supported Euler-Bernoulli beam: the check case and the ordinary viaduct."""
 
     span: Positive = Field(32.0, description="L, span length (m)")
@@ -98,7 +108,7 @@ class SimplySupportedBeamParams(_Params):
     )
 
 
-class SuspensionBridgeParams(_Params):
+class SuspensionBridgeParams(Params):
     """The seed's 98 + 660 + 98 m ground-anchored suspension bridge (seed §3 and Table 1).
 
     Values from the seed's text and Table 1 unless marked [E] (an estimate, with its reasoning
@@ -256,7 +266,7 @@ class SuspensionBridgeParams(_Params):
         return self
 
 
-class BridgeParams(_Params):
+class BridgeParams(Params):
     """Which bridge, and how many of its vertical modes enter the modal superposition."""
 
     kind: Literal["suspension", "simply_supported"] = Field(
@@ -273,7 +283,7 @@ class BridgeParams(_Params):
     )
 
 
-class ContactParams(_Params):
+class ContactParams(Params):
     """Wheel-rail contact."""
 
     model: Literal["hertz", "rigid"] = Field("hertz", description="contact law")
@@ -286,7 +296,7 @@ class ContactParams(_Params):
     )
 
 
-class IrregularityParams(_Params):
+class IrregularityParams(Params):
     """Vertical track profile after the China HSR ballastless spectrum TB/T 3352-2014."""
 
     spectrum: Literal["tbt3352", "german_low", "german_high", "none"] = Field(
@@ -313,7 +323,7 @@ class IrregularityParams(_Params):
         return self
 
 
-class TemperatureParams(_Params):
+class TemperatureParams(Params):
     """Deck deformation from a change of cable temperature, added to the irregularity."""
 
     delta_t: float = Field(0.0, ge=-60, le=60, description="cable temperature change ΔT (°C)")
@@ -335,7 +345,7 @@ class TemperatureParams(_Params):
     )
 
 
-class DahlParams(_Params):
+class DahlParams(Params):
     """Modified Dahl MR damper (Zhou & Qu 2002) at secondary-suspension scale [E]."""
 
     k0: NonNegative = Field(1.0e3, description="k0, stiffness (N/m)")
@@ -351,7 +361,7 @@ class DahlParams(_Params):
     current_max: Positive = Field(2.0, description="I_max, highest coil current (A)")
 
 
-class SkyhookParams(_Params):
+class SkyhookParams(Params):
     """Semi-active skyhook law driving the MR damper current."""
 
     mode: Literal["on_off", "clipped"] = Field("on_off", description="skyhook variant")
@@ -359,7 +369,7 @@ class SkyhookParams(_Params):
     current_max: Positive = Field(2.0, description="current in the 'on' state (A)")
 
 
-class DamperLaw(_Params):
+class DamperLaw(Params):
     """The front secondary damper during one working condition of the dataset.
 
     ``passive``: a linear damper of ``damping`` (N·s/m). ``constant_current``: the Dahl damper
@@ -383,7 +393,41 @@ class DamperLaw(_Params):
         return f"skyhook clipped {sh.c_sky / 1e3:g} kN·s/m"
 
 
-class SimulationParams(_Params):
+class LoadCellParams(Params):
+    """The virtual load cell between the damper and the loop: noise and quantisation.
+
+    Noise is white and Gaussian, given either as an rms force or as a signal-to-noise ratio
+    against the full scale: ``noise_rms = full_scale_n / 10^(snr_db / 20)``. Quantisation
+    rounds to steps of ``2·full_scale_n / 2^adc_bits`` and clips to ±full scale.
+    """
+
+    noise_rms_n: NonNegative | None = Field(None, description="load-cell noise (N rms)")
+    snr_db: float | None = Field(
+        None, ge=0, le=200, description="load-cell SNR against full scale (dB); or noise_rms_n"
+    )
+    full_scale_n: Positive = Field(20e3, description="load-cell range ±full scale (N)")
+    adc_bits: Annotated[int, Field(ge=2, le=32)] | None = Field(
+        None, description="ADC resolution over ±full scale (bits); None: no quantisation"
+    )
+    seed: int = Field(0, description="seed of the noise sequence (-)")
+
+    @model_validator(mode="after")
+    def _one_noise(self) -> LoadCellParams:
+        if self.noise_rms_n is not None and self.snr_db is not None:
+            raise ValueError("give the load-cell noise as noise_rms_n or as snr_db, not both")
+        return self
+
+    @property
+    def noise_rms(self) -> float:
+        """Noise (N rms): from ``noise_rms_n`` or ``snr_db``; 0 when neither is set."""
+        if self.noise_rms_n is not None:
+            return float(self.noise_rms_n)
+        if self.snr_db is not None:
+            return float(self.full_scale_n / 10.0 ** (self.snr_db / 20.0))
+        return 0.0
+
+
+class SimulationParams(Params):
     """Time stepping of the coupled train-bridge model."""
 
     speed_kmh: Positive = Field(250.0, le=500.0, description="train speed (km/h)")
@@ -424,7 +468,7 @@ def _default_grades() -> list[DamperLaw]:
     return passive + current + sky
 
 
-class DatasetParams(_Params):
+class DatasetParams(Params):
     """The grid of working conditions: temperatures × front-damper grades, one speed.
 
     The default grid is the seed's 135 conditions, 9 × 15:
@@ -479,7 +523,7 @@ class DatasetParams(_Params):
 # Controller: servo-hydraulic actuator plant and ATS compensation (domain.md §1, §2)
 
 
-class ActuatorParams(_Params):
+class ActuatorParams(Params):
     """Servo-hydraulic actuator plant, command u_c (m) to measured displacement x_m (m).
 
     ``model = "benchmark"``: the vRTHS benchmark plant (Silva et al. 2020)
@@ -560,7 +604,7 @@ class ActuatorParams(_Params):
         return self
 
 
-class AtsParams(_Params):
+class AtsParams(Params):
     """Adaptive time series (ATS) compensator (Chae, Kazemibidokhti & Ricles 2013).
 
     Command u_c = a0·x_t + a1·ẋ_t + a2·ẍ_t with (a0, a1, a2) identified online by least

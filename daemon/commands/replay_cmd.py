@@ -88,7 +88,6 @@ def _play(
 
     from daemon.config.root import field_errors, load_config
     from daemon.errors import ConfigError, InputError
-    from daemon.loop.settings import ZenohConfig
     from daemon.transport.session import (
         check_listen_free,
         open_session,
@@ -96,6 +95,7 @@ def _play(
         set_runtime_env,
         zenoh_config,
     )
+    from daemon.transport.settings import ZenohConfig
 
     zcfg = load_config(cfg_path).zenoh
     override = {k: v for k, v in (("listen", listen), ("connect", connect)) if v}

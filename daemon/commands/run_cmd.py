@@ -17,8 +17,6 @@ from daemon.errors import InputError
 
 __all__ = ["register"]
 
-NODE_NAMES = ("numerical", "controller", "rig")
-
 
 def _with_duration(cfg: RthsConfig, duration: float | None, source: str) -> RthsConfig:
     if duration is None:
@@ -145,10 +143,10 @@ def node(
     """Start one node of a run (for nodes on other machines); it serves one run, then exits."""
     from daemon.loop.node import run_node
     from daemon.loop.nodes import node_class
-    from messages.keys import validate_run_id
+    from messages.keys import LOOP_NODES, validate_run_id
 
-    if name not in NODE_NAMES:
-        raise InputError(f"unknown node {name!r}; nodes are {', '.join(NODE_NAMES)}")
+    if name not in LOOP_NODES:
+        raise InputError(f"unknown node {name!r}; nodes are {', '.join(LOOP_NODES)}")
     if not run_id:
         raise InputError("--run-id is required: the id of the run this node serves")
     try:

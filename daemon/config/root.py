@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
+from pydantic import ValidationError, model_validator
 from pydantic_core import PydanticCustomError
 
 from daemon.errors import ConfigError, FieldError
@@ -22,10 +22,10 @@ from daemon.loop.settings import (
     LoopConfig,
     NumericalConfig,
     RecordConfig,
-    RigConfig,
     RtConfig,
-    ZenohConfig,
 )
+from daemon.rig.settings import RigConfig
+from daemon.transport.settings import ZenohConfig
 from substructures.lstm.params import LstmParams
 from substructures.params import (
     BridgeParams,
@@ -33,6 +33,7 @@ from substructures.params import (
     DahlParams,
     DatasetParams,
     IrregularityParams,
+    Params,
     SimulationParams,
     SkyhookParams,
     TemperatureParams,
@@ -47,10 +48,8 @@ else:  # pragma: no cover
 __all__ = ["RthsConfig", "config_from_mapping", "load_config"]
 
 
-class RthsConfig(BaseModel):
+class RthsConfig(Params):
     """Every setting of rths. Sections map to TOML tables of the same name."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
 
     vehicle: VehicleParams = VehicleParams()
     bridge: BridgeParams = BridgeParams()
@@ -62,7 +61,7 @@ class RthsConfig(BaseModel):
     simulation: SimulationParams = SimulationParams()
     dataset: DatasetParams = DatasetParams()
     lstm: LstmParams = LstmParams()
-    # the real-time loop (daemon/loop/settings.py)
+    # the real-time loop (daemon/loop, daemon/transport, daemon/rig settings)
     loop: LoopConfig = LoopConfig()
     zenoh: ZenohConfig = ZenohConfig()
     numerical: NumericalConfig = NumericalConfig()

@@ -34,7 +34,7 @@ from messages.keys import new_run_id, validate_run_id
 
 if TYPE_CHECKING:
     from daemon.config.root import RthsConfig
-    from daemon.log.recorder import RecorderStats
+    from daemon.log.recorder import Recorder, RecorderStats
 
 __all__ = ["Child", "RunResult", "capture_signals", "run_loop"]
 
@@ -186,80 +186,115 @@ def run_loop(
     ConfigError, InputError
         The run cannot start (nothing was started).
     """
-    from daemon.log.recorder import Attachment, Recorder
-    from messages.records import ATTACH_CONFIG
-
     try:
         rid = validate_run_id(run_id) if run_id is not None else new_run_id()
     except ValueError as exc:
         raise InputError(f"--run-id: {exc}") from None
     preflight(cfg, source)
-    record_path: Path | None
-    if record is True:
-        record_path = Path(cfg.record.path.replace("{run_id}", rid)) if cfg.record.enabled else None
-    elif isinstance(record, Path):
-        record_path = record
-    else:
-        record_path = None
-    if record_path is not None:
-        check_record_path(record_path)
-        record_path.parent.mkdir(parents=True, exist_ok=True)
-        logs_dir = record_path.with_name(record_path.stem + ".logs")
-        logs_dir.mkdir(parents=True, exist_ok=True)
-    else:
-        logs_dir = Path(tempfile.mkdtemp(prefix=f"rths-{rid}-"))
+    record_path = _record_path(cfg, record, rid)
+    logs_dir = _logs_dir(record_path, rid)
     listen = resolve_listen(cfg.zenoh.listen)
     connect = list(cfg.zenoh.connect) if cfg.zenoh.connect is not None else listen
     cfg_json = json.dumps(cfg.model_dump(mode="json"), indent=2)
     cfg_path = logs_dir / "config.json"
     cfg_path.write_text(cfg_json, encoding="utf-8")
-
-    recorder = None
-    if record_path is not None:
-        recorder = Recorder(record_path, run_id=rid)
-        recorder.start(
-            metadata={"rths.loop": {"listen": listen, "spawn": list(cfg.loop.spawn)}},
-            attachments=[Attachment(ATTACH_CONFIG, cfg_json.encode())],
-        )
+    recorder = _start_recorder(record_path, rid, cfg, listen, cfg_json)
     flags = flags or StopFlags()
+    children: dict[str, Child] = {}
+    outcome = RunOutcome(rid)
+    codes: dict[str, int | None] = {}
+    stats = None
+    with _supervisor_log(logs_dir):
+        try:
+            with capture_signals(flags):
+                children = _spawn(list(cfg.loop.spawn), cfg_path, rid, connect, logs_dir)
+                sup = Supervisor(cfg, rid, listen, recorder, progress, _watch(children))
+                try:
+                    outcome = sup.run(flags)
+                finally:
+                    codes = _reap(children, cfg.loop.shutdown_timeout_s, flags.force_exit)
+        finally:
+            _kill_left(children)  # an exception before the reap: nothing left running
+            if recorder is not None:
+                stats = recorder.finish(_result_meta(outcome, codes))
+    failed = {n for n, rc in codes.items() if rc != 0} if outcome.clean else set(children)
+    tails = {n: children[n].tail() for n in failed}
+    return RunResult(outcome, record_path, logs_dir, stats, codes, tails, cfg)
+
+
+def _record_path(cfg: RthsConfig, record: Path | bool | None, run_id: str) -> Path | None:
+    """Where the run's log goes (checked, its folder made), or None for no log."""
+    if record is True:
+        path = Path(cfg.record.path.replace("{run_id}", run_id)) if cfg.record.enabled else None
+    elif isinstance(record, Path):
+        path = record
+    else:
+        path = None
+    if path is not None:
+        check_record_path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def _logs_dir(record_path: Path | None, run_id: str) -> Path:
+    """The folder of the processes' own logs: beside the MCAP, or a temporary one."""
+    if record_path is None:
+        return Path(tempfile.mkdtemp(prefix=f"rths-{run_id}-"))
+    logs = record_path.with_name(record_path.stem + ".logs")
+    logs.mkdir(parents=True, exist_ok=True)
+    return logs
+
+
+def _start_recorder(
+    record_path: Path | None, run_id: str, cfg: RthsConfig, listen: list[str], cfg_json: str
+) -> Recorder | None:
+    from daemon.log.recorder import Attachment, Recorder
+    from messages.records import ATTACH_CONFIG
+
+    if record_path is None:
+        return None
+    recorder = Recorder(record_path, run_id=run_id)
+    recorder.start(
+        metadata={"rths.loop": {"listen": listen, "spawn": list(cfg.loop.spawn)}},
+        attachments=[Attachment(ATTACH_CONFIG, cfg_json.encode())],
+    )
+    return recorder
+
+
+@contextlib.contextmanager
+def _supervisor_log(logs_dir: Path) -> Iterator[None]:
+    """The supervisor's log lines go to ``<logs_dir>/supervisor.log`` while the run lasts."""
     handler = logging.FileHandler(logs_dir / "supervisor.log", encoding="utf-8")
     handler.setFormatter(logging.Formatter("%(asctime)s %(name)s %(levelname)s %(message)s"))
     sup_log = logging.getLogger("rths.supervisor")
     sup_log.addHandler(handler)
     sup_log.setLevel(logging.INFO)
     sup_log.propagate = False
-    children: dict[str, Child] = {}
-    outcome = RunOutcome(rid)
-    codes: dict[str, int | None] = {}
     try:
-        with capture_signals(flags):
-            children = _spawn(list(cfg.loop.spawn), cfg_path, rid, connect, logs_dir)
-
-            def children_ok() -> str | None:
-                for c in children.values():
-                    rc = c.proc.poll()
-                    if rc is not None:
-                        return f"node {c.name} exited with code {rc}"
-                return None
-
-            sup = Supervisor(cfg, rid, listen, recorder, progress, children_ok)
-            try:
-                outcome = sup.run(flags)
-            finally:
-                codes = _reap(children, cfg.loop.shutdown_timeout_s, flags.force_exit)
+        yield
     finally:
-        for c in children.values():  # an exception before the reap: nothing left running
-            if c.proc.poll() is None:
-                c.proc.kill()
-                c.proc.wait()
-        stats = None
-        if recorder is not None:
-            stats = recorder.finish(_result_meta(outcome, codes))
         sup_log.removeHandler(handler)
         handler.close()
-    failed = {n for n, rc in codes.items() if rc != 0} if outcome.clean else set(children)
-    tails = {n: children[n].tail() for n in failed}
-    return RunResult(outcome, record_path, logs_dir, stats, codes, tails, cfg)
+
+
+def _watch(children: dict[str, Child]) -> Callable[[], str | None]:
+    """A check the supervisor calls: the first node process that exited, described, or None."""
+
+    def children_ok() -> str | None:
+        for c in children.values():
+            rc = c.proc.poll()
+            if rc is not None:
+                return f"node {c.name} exited with code {rc}"
+        return None
+
+    return children_ok
+
+
+def _kill_left(children: dict[str, Child]) -> None:
+    for c in children.values():
+        if c.proc.poll() is None:
+            c.proc.kill()
+            c.proc.wait()
 
 
 def _result_meta(outcome: RunOutcome, codes: dict[str, int | None]) -> dict[str, Any]:

@@ -27,7 +27,6 @@ wakes up for them too.
 from __future__ import annotations
 
 import contextlib
-import enum
 import json
 import logging
 import os
@@ -42,9 +41,10 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, ClassVar
 
 from daemon.errors import ExitCode
+from daemon.lifecycle import ReturnType
 from daemon.loop.rt import apply_rt, freeze_gc, thaw_gc
 from daemon.transport.session import loop_publisher, open_session, set_runtime_env, zenoh_config
-from messages.codes import CommandAction, MessageType, NodeState, Reason, Severity
+from messages.codes import CommandAction, LifecycleState, MessageType, Reason, Severity
 from messages.definitions import Command, Event, Message, Status
 from messages.keys import NODE_IDS, SUPERVISOR, Keys
 from messages.wire import Decoded, Decoder, DecodeStats, Encoder, Rejection
@@ -52,15 +52,7 @@ from messages.wire import Decoded, Decoder, DecodeStats, Encoder, Rejection
 if TYPE_CHECKING:
     from daemon.config.root import RthsConfig
 
-__all__ = ["LoopNode", "NodeRunner", "ReturnType", "StepFaultError", "run_node"]
-
-
-class ReturnType(enum.IntEnum):
-    """Result of a node's step (ros2_control's ``return_type``)."""
-
-    OK = 0
-    ERROR = 1
-    DEACTIVATE = 2
+__all__ = ["LoopNode", "NodeRunner", "StepFaultError", "run_node"]
 
 
 class StepFaultError(Exception):
@@ -194,7 +186,7 @@ class NodeRunner:
         self.stats = DecodeStats()
         self.in_decoder = Decoder(run_id, (node.INPUT,), self.stats)
         self.cmd_decoder = Decoder(run_id, (Command,), self.stats)
-        self.state = NodeState.STARTING
+        self.state = LifecycleState.UNCONFIGURED
         self.steps = 0
         self.expected = 0
         self.exit_code = ExitCode.OK
@@ -289,7 +281,7 @@ class NodeRunner:
         due = 0
         while not self._done.is_set():
             last = self._last_input_ns
-            if last == 0 or self.state is not NodeState.RUNNING:
+            if last == 0 or self.state is not LifecycleState.ACTIVE:
                 self._done.wait(max(self._hang_ns, self._period_ns) * 1e-9)
                 continue
             now = mono()
@@ -297,7 +289,7 @@ class NodeRunner:
                 due = last + self._hang_ns
                 self._done.wait((due - now) * 1e-9)
                 continue
-            if self._last_input_ns != last or self.state is not NodeState.RUNNING:
+            if self._last_input_ns != last or self.state is not LifecycleState.ACTIVE:
                 continue
             if due and now - due > grace_ns:
                 # this thread woke far too late: the whole process (or machine) was stalled,
@@ -417,7 +409,7 @@ class NodeRunner:
         info_key = keys.info(node.NAME)
         session.declare_queryable(info_key, lambda q: q.reply(info_key, info))
         token = session.liveliness().declare_token(keys.alive(node.NAME))
-        self.state = NodeState.READY
+        self.state = LifecycleState.INACTIVE
         self._publish_status()
         self.log.info("up: %s → %s", in_key, node.output_key(keys))
         threading.Thread(target=self._watchdog, daemon=True).start()
@@ -428,7 +420,8 @@ class NodeRunner:
         finally:
             self._done.set()
             node.on_deactivate()
-            self.state = NodeState.STOPPED if self.state != NodeState.FAULT else NodeState.FAULT
+            if self.state is not LifecycleState.FAULT:
+                self.state = LifecycleState.STOPPED
             with contextlib.suppress(Exception):  # the session may be closing
                 self._publish_status()
             token.undeclare()
@@ -442,7 +435,7 @@ class NodeRunner:
         dec = self.in_decoder.decode
         mono = time.monotonic_ns
         command = int(MessageType.COMMAND)
-        self.state = NodeState.RUNNING
+        self.state = LifecycleState.ACTIVE
         while True:
             sample = sub.recv()
             t_in = mono()
@@ -500,7 +493,7 @@ class NodeRunner:
             except Exception:
                 self.log.error("on_error failed:\n%s", traceback.format_exc())
         self.exit_code = ExitCode.FAULT
-        self.state = NodeState.FAULT
+        self.state = LifecycleState.FAULT
         self._event(Severity.FAULT, reason, value)
         self._safe_stop(sub, reason)
 
@@ -521,8 +514,8 @@ class NodeRunner:
         ramp = self.cfg.loop.safe_stop_ramp_s if ramp_s is None or ramp_s <= 0 else ramp_s
         self._stop_reason = reason
         node.on_safe_stop(ramp)
-        if self.state is not NodeState.FAULT:
-            self.state = NodeState.SAFE_STOPPING
+        if self.state is not LifecycleState.FAULT:
+            self.state = LifecycleState.SAFE_STOPPING
         self._publish_status()
         enc = self.encoder.encode
         pub = self._out_pub.put
@@ -567,8 +560,8 @@ class NodeRunner:
                 self.expected += 1
             if not stopped and node.safe_stop_done():
                 stopped = True
-                if self.state is not NodeState.FAULT:
-                    self.state = NodeState.STOPPED
+                if self.state is not LifecycleState.FAULT:
+                    self.state = LifecycleState.STOPPED
                 self.log.info("safe stop complete (%s)", reason.name)
                 self._publish_status()
             if stopped and (self._exit_after_stop or self._supervisor_gone.is_set()):

@@ -16,6 +16,7 @@ from daemon.errors import ConfigError, FieldError, InputError
 from daemon.loop.steps import route_steps
 from daemon.transport.checks import check_transport
 from daemon.transport.session import _split, check_listen_free
+from messages.keys import LOOP_NODES
 
 if TYPE_CHECKING:
     from daemon.config.root import RthsConfig
@@ -39,7 +40,7 @@ def preflight(cfg: RthsConfig, source: str = "configuration") -> None:
         )
     if cfg.numerical.backend == "lstm":
         errors.extend(_check_model(cfg))
-    remote = set(("numerical", "controller", "rig")) - set(cfg.loop.spawn)
+    remote = set(LOOP_NODES) - set(cfg.loop.spawn)
     if remote and cfg.zenoh.connect is None and not cfg.zenoh.routers:
         fixed = [ep for ep in cfg.zenoh.listen if (p := _split(ep)) is not None and p[2] != 0]
         if not fixed:

@@ -1,13 +1,12 @@
-"""Configuration sections of the real-time loop: ``[loop]``, ``[zenoh]``, ``[numerical]``,
-``[controller]``, ``[rig]``, ``[rt]`` and ``[record]``.
+"""Configuration sections of the real-time loop: ``[loop]``, ``[numerical]``, ``[controller]``,
+``[rt]`` and ``[record]``.
 
 Each is a frozen pydantic model composed into :class:`~daemon.config.root.RthsConfig`; physics
-parameters stay in :mod:`substructures.params` (the plant and the ATS compensator are
-:class:`~substructures.params.ActuatorParams` and :class:`~substructures.params.AtsParams`; the
-MR damper is the top-level ``[damper]`` section, the front damper's law ``rig.law``).
-Checks that need two sections (a deadline against the step rate) are in
-:func:`daemon.config.root.check_cross_fields`; checks that need the machine (a port in use, a model
-folder) in :func:`daemon.loop.preflight.preflight`.
+parameters stay in :mod:`substructures.params` (the ATS compensator is
+:class:`~substructures.params.AtsParams`), the rig's in :mod:`daemon.rig.settings` and the
+transport's in :mod:`daemon.transport.settings`. Checks that need two sections (a deadline
+against the step rate) are validators of the root model; checks that need the machine (a port
+in use, a model folder) are :func:`daemon.loop.preflight.preflight`.
 """
 
 from __future__ import annotations
@@ -15,35 +14,28 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
-from pydantic_core import PydanticCustomError
+from pydantic import Field, field_validator
 
-from daemon.rig.settings import InterlockLimits, OpenFrescoSettings, UdpSettings
-from daemon.transport.settings import AccessControlConfig, TlsConfig
-from substructures.params import ActuatorParams, AtsParams, DamperLaw, SkyhookParams
+from messages.keys import LOOP_NODES, NODES
+from substructures.params import ActuatorParams, AtsParams, NonNegative, Params, Positive
 
 __all__ = [
     "ControllerConfig",
-    "LoadCellParams",
     "LoopConfig",
+    "LoopNodeName",
+    "NodeName",
     "NumericalConfig",
     "RecordConfig",
-    "RigConfig",
     "RtConfig",
-    "ZenohConfig",
 ]
 
-Positive = Annotated[float, Field(gt=0)]
-NonNegative = Annotated[float, Field(ge=0)]
-NodeName = Literal["supervisor", "numerical", "controller", "rig"]
-LOOP_NODE_NAMES: tuple[str, ...] = ("numerical", "controller", "rig")
+NodeName = Literal[NODES]  # type: ignore[valid-type]
+"""A process of a run (``messages.keys.NODES``)."""
+LoopNodeName = Literal[LOOP_NODES]  # type: ignore[valid-type]
+"""A node of the loop (``messages.keys.LOOP_NODES``)."""
 
 
-class _Section(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-
-class LoopConfig(_Section):
+class LoopConfig(Params):
     """The supervisor's clock and deadline policy (DESIGN.md, "Real-time loop").
 
     A step k is *missed* when the rig's force F_ss(k) has not reached the supervisor within
@@ -103,8 +95,8 @@ class LoopConfig(_Section):
     shutdown_timeout_s: Positive = Field(
         5.0, description="graceful shutdown: how long children get to exit before a kill (s)"
     )
-    spawn: list[Literal["numerical", "controller", "rig"]] = Field(
-        default_factory=lambda: list(LOOP_NODE_NAMES),
+    spawn: list[LoopNodeName] = Field(
+        default_factory=lambda: list(LOOP_NODES),
         description=(
             "nodes `rths run` starts as local child processes; the others must be started with "
             "`rths node NAME` (on other machines) and are waited for"
@@ -127,103 +119,7 @@ class LoopConfig(_Section):
         return self.hang_steps if self.hang_steps is not None else self.abort_consecutive
 
 
-class ZenohConfig(_Section):
-    """Zenoh transport: peer mode, loopback only and no multicast scouting by default.
-
-    The supervisor listens on ``listen``; every node listens on ``node_listen`` and connects
-    to ``connect`` (default: the supervisor's endpoints), and the peers find each other by
-    gossip over those sessions. A port of 0 in the supervisor's endpoint means a free port
-    chosen at start (passed to the nodes it spawns); nodes on other machines need a fixed one.
-
-    Multi-host (deploy/README.md): ``routers`` names Zenoh routers (``rths router``) that every
-    process connects to, and refuses to start without (after ``connect_timeout_s``); in
-    ``client`` mode nothing of rths listens and all traffic goes through the routers.
-    ``[zenoh.tls]`` puts every link under mutual TLS and ``[zenoh.access_control]`` admits only
-    the listed certificate names (:mod:`daemon.security`).
-    """
-
-    mode: Literal["peer", "client"] = Field(
-        "peer",
-        description="Zenoh session mode of every rths process: 'peer' (direct links) or "
-        "'client' (through zenoh.routers only; nothing of rths listens)",
-    )
-    listen: list[str] = Field(
-        default_factory=lambda: ["tcp/127.0.0.1:0"],
-        min_length=1,
-        description="supervisor's listen endpoints; port 0: a free port chosen at start",
-    )
-    node_listen: list[str] = Field(
-        default_factory=lambda: ["tcp/127.0.0.1:0"],
-        description="listen endpoints of each node (port 0: any free port)",
-    )
-    connect: list[str] | None = Field(
-        None, description="endpoints a node connects to; None: the supervisor's `listen`"
-    )
-    multicast_scouting: bool = Field(False, description="scout for peers by UDP multicast")
-    express: bool = Field(True, description="publish loop messages without batching")
-    priority: Literal["real_time", "interactive_high", "interactive_low", "data_high", "data"] = (
-        Field("real_time", description="Zenoh priority of the loop messages")
-    )
-    congestion_control: Literal["block", "drop"] = Field(
-        "block", description="when a link is congested: block the publisher or drop the sample"
-    )
-    lowlatency: bool = Field(
-        False,
-        description=(
-            "Zenoh's low-latency unicast transport (disables QoS, so priorities are ignored); "
-            "refused in peer mode, where it breaks the mesh"
-        ),
-    )
-    runtime_threads: Annotated[int, Field(ge=1, le=16)] | None = Field(
-        1,
-        description="worker threads of each Zenoh rx/tx runtime per process (ZENOH_RUNTIME)",
-    )
-    routers: list[str] = Field(
-        default_factory=list,
-        description="Zenoh routers (rths router) every process connects to; empty: none",
-    )
-    connect_timeout_s: Positive = Field(
-        10.0, le=600.0, description="how long a process tries to reach the routers at start (s)"
-    )
-    tls: TlsConfig = TlsConfig()
-    access_control: AccessControlConfig = AccessControlConfig()
-
-    @field_validator("listen", "node_listen", "connect", "routers")
-    @classmethod
-    def _endpoints(cls, v: list[str] | None) -> list[str] | None:
-        for ep in v or ():
-            proto, sep, addr = ep.partition("/")
-            if not sep or not proto or not addr:
-                raise ValueError(f"endpoint {ep!r} is not PROTOCOL/ADDRESS (tcp/127.0.0.1:7447)")
-        return v
-
-    @model_validator(mode="after")
-    def _security(self) -> ZenohConfig:
-        from daemon.transport.security import endpoint_errors
-
-        problems = endpoint_errors(self)
-        if self.mode == "client" and not self.routers:
-            problems.insert(0, ("zenoh.routers", [], "client mode needs at least one router"))
-        if self.lowlatency and self.mode == "peer":
-            problems.insert(
-                0,
-                (
-                    "zenoh.lowlatency",
-                    True,
-                    "Zenoh's low-latency transport does not hold the loop's peer mesh together "
-                    "(the nodes' liveliness tokens vanish as they come up: every run faulted at "
-                    "step 0 when tried); leave it off in peer mode",
-                ),
-            )
-        if problems:  # reported at their own location by daemon.config.root.field_errors
-            location, value, reason = problems[0]
-            raise PydanticCustomError(
-                "cross_field", "{reason}", {"location": location, "value": value, "reason": reason}
-            )
-        return self
-
-
-class NumericalConfig(_Section):
+class NumericalConfig(Params):
     """The numerical substructure: the LSTM or the physics reference model."""
 
     backend: Literal["physics", "lstm"] = Field(
@@ -246,140 +142,14 @@ class NumericalConfig(_Section):
     )
 
 
-class ControllerConfig(_Section):
+class ControllerConfig(Params):
     """The controller node: ATS compensation and the actuator (virtual plant model)."""
 
     ats: AtsParams = AtsParams()
     actuator: ActuatorParams = ActuatorParams()
 
 
-class LoadCellParams(_Section):
-    """The virtual load cell between the damper and the loop: noise and quantisation.
-
-    Noise is white and Gaussian, given either as an rms force or as a signal-to-noise ratio
-    against the full scale: ``noise_rms = full_scale_n / 10^(snr_db / 20)``. Quantisation
-    rounds to steps of ``2·full_scale_n / 2^adc_bits`` and clips to ±full scale.
-    """
-
-    noise_rms_n: NonNegative | None = Field(None, description="load-cell noise (N rms)")
-    snr_db: float | None = Field(
-        None, ge=0, le=200, description="load-cell SNR against full scale (dB); or noise_rms_n"
-    )
-    full_scale_n: Positive = Field(20e3, description="load-cell range ±full scale (N)")
-    adc_bits: Annotated[int, Field(ge=2, le=32)] | None = Field(
-        None, description="ADC resolution over ±full scale (bits); None: no quantisation"
-    )
-    seed: int = Field(0, description="seed of the noise sequence (-)")
-
-    @model_validator(mode="after")
-    def _one_noise(self) -> LoadCellParams:
-        if self.noise_rms_n is not None and self.snr_db is not None:
-            raise ValueError("give the load-cell noise as noise_rms_n or as snr_db, not both")
-        return self
-
-    @property
-    def noise_rms(self) -> float:
-        """Noise (N rms): from ``noise_rms_n`` or ``snr_db``; 0 when neither is set."""
-        if self.noise_rms_n is not None:
-            return float(self.noise_rms_n)
-        if self.snr_db is not None:
-            return float(self.full_scale_n / 10.0 ** (self.snr_db / 20.0))
-        return 0.0
-
-
-def _default_law() -> DamperLaw:
-    return DamperLaw(kind="skyhook", skyhook=SkyhookParams(mode="clipped", c_sky=50e3))
-
-
-class RigConfig(_Section):
-    """The rig node: which backend produces F_ss, and the damper's semi-active law.
-
-    ``virtual``: the modified Dahl MR damper (``[damper]``) driven by the actuator's motion,
-    its current set by ``law``. The default is the continuous (clipped) skyhook; the on-off
-    skyhook's bang-bang current makes a hybrid run very sensitive to the actuator's tracking
-    error (see bench/accuracy.py).
-    """
-
-    backend: Literal["virtual", "udp", "openfresco"] = Field(
-        "virtual",
-        description=(
-            "rig backend (daemon/rig, `rths rig list`): 'virtual' plant model + Dahl damper; "
-            "'udp', 'openfresco' bridges to a real actuator and damper"
-        ),
-    )
-    law: DamperLaw = Field(
-        default_factory=_default_law,
-        description="front damper law: passive, constant_current or skyhook (with its params)",
-    )
-    load_cell: LoadCellParams = LoadCellParams()
-    law_timing: Literal["same_step", "causal"] | None = Field(
-        None,
-        description=(
-            "what the law sees: 'same_step' the stroke x_m(k) of the step it sets the current "
-            "for (virtual only: the dataset's convention); 'causal' only measurements up to "
-            "k-1, extrapolated (what a hardware rig allows); None: same_step for virtual, "
-            "causal for udp/openfresco"
-        ),
-    )
-    udp: UdpSettings = UdpSettings()
-    openfresco: OpenFrescoSettings = OpenFrescoSettings()
-    interlock: InterlockLimits = InterlockLimits()
-
-    @model_validator(mode="after")
-    def _law_fits_rig(self) -> RigConfig:
-        law = self.law
-        # errors of the shape daemon.config.root.field_errors reports by their own location
-        if self.backend != "virtual" and law.kind == "passive":
-            raise PydanticCustomError(
-                "cross_field",
-                "{reason}",
-                {
-                    "location": "rig.law.kind",
-                    "value": law.kind,
-                    "reason": f"a passive law replaces the MR damper by a linear one; the "
-                    f"'{self.backend}' backend drives the real damper's current "
-                    "(use skyhook or constant_current)",
-                },
-            )
-        if self.law_timing == "same_step" and self.backend != "virtual":
-            raise PydanticCustomError(
-                "cross_field",
-                "{reason}",
-                {
-                    "location": "rig.law_timing",
-                    "value": self.law_timing,
-                    "reason": f"a '{self.backend}' rig answers x_m(k) only with the command "
-                    "that already carries the current: use 'causal' (or leave it unset)",
-                },
-            )
-        if self.law_timing == "causal" and law.kind == "passive":
-            raise PydanticCustomError(
-                "cross_field",
-                "{reason}",
-                {
-                    "location": "rig.law_timing",
-                    "value": self.law_timing,
-                    "reason": "a passive law sets no current, so it has no timing",
-                },
-            )
-        top = {"skyhook": law.skyhook.current_max, "constant_current": law.current}.get(
-            law.kind, 0.0
-        )
-        if top > self.interlock.current_max_a:
-            raise PydanticCustomError(
-                "cross_field",
-                "{reason}",
-                {
-                    "location": "rig.interlock.current_max_a",
-                    "value": self.interlock.current_max_a,
-                    "reason": f"below the {top:g} A the law commands: every saturated command "
-                    "would trip the current interlock",
-                },
-            )
-        return self
-
-
-class RtConfig(_Section):
+class RtConfig(Params):
     """Real-time hygiene of each process; each is optional and reported as applied or not."""
 
     gc: Literal["enabled", "freeze", "freeze_disable"] = Field(
@@ -405,7 +175,7 @@ class RtConfig(_Section):
     )
 
 
-class RecordConfig(_Section):
+class RecordConfig(Params):
     """Where and how the supervisor writes the MCAP log of a run."""
 
     enabled: bool = Field(True, description="write an MCAP log")

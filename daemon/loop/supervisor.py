@@ -37,18 +37,19 @@ from daemon.loop.pacing import Pacer
 from daemon.loop.policy import ForceHold, MissPolicy
 from daemon.loop.rt import apply_rt, freeze_gc, thaw_gc
 from daemon.transport.session import loop_publisher, open_session, set_runtime_env, zenoh_config
-from messages.codes import REASON_TEXT, CommandAction, NodeState, Reason, Severity
+from messages.codes import REASON_TEXT, CommandAction, LifecycleState, Reason, Severity
 from messages.definitions import (
     Command,
     ControllerOutput,
     Event,
+    Message,
     NumericalOutput,
     RigOutput,
     Status,
     Tick,
 )
-from messages.keys import LOOP_NODES, SUPERVISOR, Keys
-from messages.records import EventRecord, StatusRecord, step_record
+from messages.keys import CONTROLLER, LOOP_NODES, NUMERICAL, RIG, SUPERVISOR, Keys
+from messages.records import EventRecord, StatusRecord, StepRecord, step_record
 from messages.wire import Decoded, Decoder, DecodeStats, Encoder
 
 if TYPE_CHECKING:
@@ -110,6 +111,48 @@ class RunOutcome:
 _PEAK_NAMES = ("u_ss", "a_body", "v_body", "v_bogie", "x_m", "u_c", "f_ss", "current")
 
 
+class Peaks:
+    """The largest |value| of each of ``names`` over the step records seen."""
+
+    __slots__ = ("names", "values")
+
+    def __init__(self, names: tuple[str, ...] = _PEAK_NAMES) -> None:
+        self.names = names
+        self.values: dict[str, float] = dict.fromkeys(names, 0.0)
+
+    def update(self, rec: StepRecord) -> None:
+        values = self.values
+        for name in self.names:
+            v = getattr(rec, name)
+            if v is not None and abs(v) > values[name]:
+                values[name] = abs(v)
+
+
+class _RunState:
+    """What the supervisor keeps while it ticks one run's steps."""
+
+    def __init__(self, cfg: RthsConfig, n: int) -> None:
+        self.period_ns = round(cfg.tick_period * 1e9)
+        self.deadline_ns = round(cfg.deadline * 1e9)
+        window = max(1, round(cfg.loop.ratio_window_s / cfg.tick_period))
+        self.policy = MissPolicy(cfg.loop.abort_consecutive, cfg.loop.abort_ratio, window)
+        self.hold = ForceHold()
+        self.tick_ns = np.zeros(n, dtype=np.int64)
+        self.wake_us = np.full(n, np.nan)
+        self.latency_us = np.full(n, np.nan)
+        self.peaks = Peaks()
+        self.on_time = 0
+        self.skipped = 0
+        self.last_ats: tuple[float, float, float] | None = None
+
+
+def _sent(stored: tuple[Decoded, int] | None) -> tuple[int, Message] | None:
+    """(send_ns, msg) of a stored ``(decoded, received_ns)``, or None."""
+    if stored is None:
+        return None
+    return stored[0].header.send_ns, stored[0].msg
+
+
 class Supervisor:
     """The clock of a run (see the module docstring).
 
@@ -148,14 +191,11 @@ class Supervisor:
         self.log = logging.getLogger("rths.supervisor")
         self.encoder = Encoder(run_id)
         self.stats: dict[str, DecodeStats] = {n: DecodeStats() for n in (*LOOP_NODES, "other")}
-        self._dec = {
-            "numerical": Decoder(run_id, (NumericalOutput,), self.stats["numerical"]),
-            "controller": Decoder(run_id, (ControllerOutput,), self.stats["controller"]),
-            "rig": Decoder(run_id, (RigOutput,), self.stats["rig"]),
-            "event": Decoder(run_id, (Event,), self.stats["other"]),
-            "status": Decoder(run_id, (Status,), self.stats["other"]),
-        }
-        self._store: dict[str, dict[int, Any]] = {"numerical": {}, "controller": {}, "rig": {}}
+        outputs = {NUMERICAL: NumericalOutput, CONTROLLER: ControllerOutput, RIG: RigOutput}
+        self._dec = {n: Decoder(run_id, (cls,), self.stats[n]) for n, cls in outputs.items()}
+        self._dec["event"] = Decoder(run_id, (Event,), self.stats["other"])
+        self._dec["status"] = Decoder(run_id, (Status,), self.stats["other"])
+        self._store: dict[str, dict[int, Any]] = {n: {} for n in LOOP_NODES}
         self._seen: dict[str, int] = dict.fromkeys(LOOP_NODES, -1)
         """Latest step each node's output arrived for, on time or late."""
         self._lo = 0
@@ -163,7 +203,7 @@ class Supervisor:
         self._late = 0
         self._alive: set[str] = set()
         self._ever_alive: set[str] = set()
-        self._states: dict[str, NodeState] = {}
+        self._states: dict[str, LifecycleState] = {}
         self._fault: tuple[Reason, str, str] | None = None
         self._lock = threading.Lock()
 
@@ -373,7 +413,7 @@ class Supervisor:
                     "detail": s["detail"],
                 }
         self.recorder.add_metadata(META_RT, flat)
-        num = out.manifests.get("numerical")
+        num = out.manifests.get(NUMERICAL)
         if num is not None:
             from daemon.log.recorder import Attachment
             from messages.records import ATTACH_MANIFEST
@@ -383,172 +423,153 @@ class Supervisor:
             self.recorder.add_attachment(Attachment(ATTACH_MANIFEST, payload))
 
     def _loop(self, tick_pub: Any, stop: StopFlags, out: RunOutcome) -> None:
+        """Tick the planned steps, closing each in the next slot; the verdict into ``out``."""
         cfg = self.cfg
-        dt = cfg.step_dt
-        n = max(1, round(cfg.loop.duration_s / dt))
+        n = max(1, round(cfg.loop.duration_s / cfg.step_dt))
         out.steps_planned = n
-        period_ns = round(cfg.tick_period * 1e9)
-        deadline_ns = round(cfg.deadline * 1e9)
-        window = max(1, round(cfg.loop.ratio_window_s / cfg.tick_period))
-        policy = MissPolicy(cfg.loop.abort_consecutive, cfg.loop.abort_ratio, window)
-        hold = ForceHold()
-        pacer = Pacer(period_ns, round(cfg.loop.spin_us * 1e3))
-        lat = np.full(n, np.nan)
-        wake = np.full(n, np.nan)
-        peaks = dict.fromkeys(_PEAK_NAMES, 0.0)
-        tick_ns = np.zeros(n, dtype=np.int64)
-        rec = self.recorder
-        enc = self.encoder.encode
-        put = tick_pub.put
-        mono = time.monotonic_ns
-        store_n, store_c, store_r = (self._store[k] for k in ("numerical", "controller", "rig"))
-        progress = self.progress
+        run = _RunState(cfg, n)
+        self._run = run
+        pacer = Pacer(run.period_ns, round(cfg.loop.spin_us * 1e3))
+        enc, put, mono = self.encoder.encode, tick_pub.put, time.monotonic_ns
         every = max(1, round(0.25 / cfg.tick_period))
         check_children = max(1, round(0.1 / cfg.tick_period))
-        last_ats: tuple[float, float, float] | None = None
         reason: Reason | None = None
-        hang = cfg.loop.hang_limit
-        seen = self._seen
-
-        margin = min(3, hang // 4)
-
-        def hung(j: int) -> Reason | None:
-            """A hang: a node with no output for ``hang`` steps; the first of the chain that is
-            (nearly: ``margin``) as silent is named, since the nodes after a hung one fall
-            silent with it, a step or so later (a message can reach one subscriber and not
-            the next when its sender stops)."""
-            gaps = [j - seen[name] for name in LOOP_NODES]
-            if max(gaps) < hang:
-                return None
-            i = next(i for i, g in enumerate(gaps) if g >= hang - margin)
-            name, gap = LOOP_NODES[i], gaps[i]
-            ms = gap * cfg.tick_period * 1e3
-            self._set_fault(
-                Reason.NODE_HUNG,
-                name,
-                f"node {name} hung: no output for {gap} steps ({ms:.0f} ms) while its token stayed",
-            )
-            return Reason.NODE_HUNG
-
-        def close(j: int, wake_us: float) -> Reason | None:
-            nonlocal last_ats
-            self._lo = j + 1
-            rig = store_r.pop(j, None)
-            num = store_n.pop(j, None)
-            ctl = store_c.pop(j, None)
-            on_time = rig is not None and rig[1] <= tick_ns[j] + deadline_ns
-            f_used = hold.update(rig[0].msg.f_ss if on_time else None)
-            verdict = policy.record(not on_time)
-            if on_time:
-                out.steps_on_time += 1
-            if rig is not None:
-                lat[j] = (rig[1] - tick_ns[j]) / 1e3
-            if num is not None:
-                m = num[0].msg
-                for name in ("u_ss", "a_body", "v_body", "v_bogie"):
-                    v = abs(getattr(m, name))
-                    if v > peaks[name]:
-                        peaks[name] = v
-            if ctl is not None:
-                m = ctl[0].msg
-                last_ats = (m.a0, m.a1, m.a2)
-                for name in ("x_m", "u_c"):
-                    v = abs(getattr(m, name))
-                    if v > peaks[name]:
-                        peaks[name] = v
-            if rig is not None:
-                m = rig[0].msg
-                for name in ("f_ss", "current"):
-                    v = abs(getattr(m, name))
-                    if v > peaks[name]:
-                        peaks[name] = v
-            if rec is not None:
-                rec.add_step(
-                    step_record(
-                        step=j,
-                        t=j * dt,
-                        tick_ns=int(tick_ns[j]),
-                        deadline_miss=not on_time,
-                        held=not on_time,
-                        consecutive_misses=policy.consecutive,
-                        f_ss_applied=f_used,
-                        numerical=None if num is None else num[0],
-                        controller=None if ctl is None else ctl[0],
-                        rig=None if rig is None else rig[0],
-                        rig_received_ns=None if rig is None else rig[1],
-                        wake_late_us=wake_us,
-                    )
-                )
-            return hung(j) or verdict
-
         pacer.start()
         k = 0
         pending = -1
         while k < n:
             slot = pacer.wait()
-            late_us = slot.late_ns / 1e3
             if slot.skipped:
-                out.skipped_slots += slot.skipped
-                behind_ms = (slot.late_ns + slot.skipped * period_ns) / 1e6
-                self._note(
-                    Severity.WARNING,
-                    Reason.NONE,
-                    SUPERVISOR,
-                    f"supervisor woke {behind_ms:.1f} ms late: {slot.skipped} slot(s) skipped",
-                    k,
-                    float(slot.skipped),
-                )
-                for _ in range(slot.skipped):
-                    v = policy.record(True)
-                    reason = reason or v
+                reason = reason or self._skipped(slot, k, run)
             if pending >= 0:
-                v = close(pending, float(wake[pending]))
-                reason = reason or v
+                reason = reason or self._close(pending)
                 pending = -1
-            if reason is None:
-                if self._fault is not None:
-                    reason = self._fault[0]
-                elif stop.should_exit:
-                    reason = stop.reason
-                elif k % check_children == 0 and self.children_ok is not None:
-                    dead = self.children_ok()
-                    if dead is not None:
-                        self._set_fault(Reason.NODE_VANISHED, "?", dead)
-                        reason = Reason.NODE_VANISHED
+            reason = reason or self._stop_reason(stop, k % check_children == 0)
             if reason is not None:
                 break
             self._hi = k
             t_send = mono()
-            put(enc(Tick(k * dt, hold.value), k, t_send))
-            tick_ns[k] = t_send
-            wake[k] = late_us
+            put(enc(Tick(k * cfg.step_dt, run.hold.value), k, t_send))
+            run.tick_ns[k] = t_send
+            run.wake_us[k] = slot.late_ns / 1e3
             pending = k
             k += 1
             out.steps_ticked = k
             if k % every == 0:
-                if progress is not None:
-                    progress(k, n)
-                lo = self._lo
-                for store in (store_n, store_c, store_r):  # a message stored just after its
-                    for j in list(store):  # step closed: drop it (list(): an atomic copy, as
-                        if j < lo:  # the subscriber threads insert meanwhile)
-                            store.pop(j, None)
+                if self.progress is not None:
+                    self.progress(k, n)
+                self._drop_closed()
         if pending >= 0:  # the last step: wait out its deadline, then close it
-            end = int(tick_ns[pending]) + deadline_ns
-            while mono() < end and pending not in store_r:
+            end = int(run.tick_ns[pending]) + run.deadline_ns
+            while mono() < end and pending not in self._store[RIG]:
                 time.sleep(50e-6)
-            v = close(pending, float(wake[pending]))
-            reason = reason or v
-        if progress is not None:
-            progress(out.steps_ticked, n)
-        out.misses = policy.misses
-        out.max_consecutive_misses = policy.max_consecutive
+            reason = reason or self._close(pending)
+        if self.progress is not None:
+            self.progress(out.steps_ticked, n)
+        out.misses = run.policy.misses
+        out.skipped_slots = run.skipped
+        out.max_consecutive_misses = run.policy.max_consecutive
         out.late_arrivals = self._late
-        out.latency_us = lat[: out.steps_ticked]
-        out.wake_late_us = wake[: out.steps_ticked]
-        out.peaks = peaks
-        out.ats = last_ats
-        self._verdict(out, reason, policy)
+        out.latency_us = run.latency_us[: out.steps_ticked]
+        out.wake_late_us = run.wake_us[: out.steps_ticked]
+        out.steps_on_time = run.on_time
+        out.peaks = run.peaks.values
+        out.ats = run.last_ats
+        self._verdict(out, reason, run.policy)
+
+    def _skipped(self, slot: Any, k: int, run: _RunState) -> Reason | None:
+        """Slots the supervisor woke too late for: each a miss; a warning event."""
+        run.skipped += slot.skipped
+        behind_ms = (slot.late_ns + slot.skipped * run.period_ns) / 1e6
+        self._note(
+            Severity.WARNING,
+            Reason.NONE,
+            SUPERVISOR,
+            f"supervisor woke {behind_ms:.1f} ms late: {slot.skipped} slot(s) skipped",
+            k,
+            float(slot.skipped),
+        )
+        reason = None
+        for _ in range(slot.skipped):
+            reason = reason or run.policy.record(True)
+        return reason
+
+    def _stop_reason(self, stop: StopFlags, check_children: bool) -> Reason | None:
+        """A fault reported, a stop asked for, or a child process gone."""
+        if self._fault is not None:
+            return self._fault[0]
+        if stop.should_exit:
+            return stop.reason
+        if check_children and self.children_ok is not None:
+            dead = self.children_ok()
+            if dead is not None:
+                self._set_fault(Reason.NODE_VANISHED, "?", dead)
+                return Reason.NODE_VANISHED
+        return None
+
+    def _close(self, j: int) -> Reason | None:
+        """Close step j: on time or a miss (the force held), recorded; a hang or an abort."""
+        run = self._run
+        self._lo = j + 1
+        got = {name: store.pop(j, None) for name, store in self._store.items()}
+        rig = got[RIG]
+        on_time = rig is not None and rig[1] <= run.tick_ns[j] + run.deadline_ns
+        f_used = run.hold.update(rig[0].msg.f_ss if on_time else None)
+        verdict = run.policy.record(not on_time)
+        run.on_time += on_time
+        if rig is not None:
+            run.latency_us[j] = (rig[1] - run.tick_ns[j]) / 1e3
+        rec = step_record(
+            step=j,
+            t=j * self.cfg.step_dt,
+            tick_ns=int(run.tick_ns[j]),
+            deadline_miss=not on_time,
+            held=not on_time,
+            consecutive_misses=run.policy.consecutive,
+            f_ss_applied=f_used,
+            numerical=_sent(got[NUMERICAL]),
+            controller=_sent(got[CONTROLLER]),
+            rig=_sent(rig),
+            rig_received_ns=None if rig is None else rig[1],
+            wake_late_us=float(run.wake_us[j]),
+        )
+        run.peaks.update(rec)
+        if rec.a0 is not None:
+            run.last_ats = (rec.a0, rec.a1, rec.a2)  # type: ignore[assignment]
+        if self.recorder is not None:
+            self.recorder.add_step(rec)
+        return self._hung(j) or verdict
+
+    def _hung(self, j: int) -> Reason | None:
+        """A hang: a node with no output for ``hang_steps`` steps while its token stays.
+
+        The first node of the chain that is (nearly: ``margin`` steps) as silent is named, since
+        the nodes after a hung one fall silent with it, a step or so later (a message can reach
+        one subscriber and not the next when its sender stops).
+        """
+        hang = self.cfg.loop.hang_limit
+        gaps = [j - self._seen[name] for name in LOOP_NODES]
+        if max(gaps) < hang:
+            return None
+        margin = min(3, hang // 4)
+        i = next(i for i, g in enumerate(gaps) if g >= hang - margin)
+        name, gap = LOOP_NODES[i], gaps[i]
+        ms = gap * self.cfg.tick_period * 1e3
+        self._set_fault(
+            Reason.NODE_HUNG,
+            name,
+            f"node {name} hung: no output for {gap} steps ({ms:.0f} ms) while its token stayed",
+        )
+        return Reason.NODE_HUNG
+
+    def _drop_closed(self) -> None:
+        """Drop messages stored just after their step closed (the subscriber threads insert
+        meanwhile; ``list()`` takes an atomic copy)."""
+        lo = self._lo
+        for store in self._store.values():
+            for j in list(store):
+                if j < lo:
+                    store.pop(j, None)
 
     def _verdict(self, out: RunOutcome, reason: Reason | None, policy: MissPolicy) -> None:
         cfg = self.cfg
@@ -589,20 +610,20 @@ class Supervisor:
         k = self._hi + 1
         cmd_pub.put(self.encoder.encode(Command(CommandAction.SAFE_STOP, reason, ramp), k))
         hung = self._fault[1] if self._fault and self._fault[0] is Reason.NODE_HUNG else None
-        waiting = {n for n in ("controller", "rig") if n in self._alive and n != hung}
+        waiting = {n for n in (CONTROLLER, RIG) if n in self._alive and n != hung}
         deadline = t0 + ramp + 1.0
         while waiting and time.monotonic() < deadline and not stop.force_exit:
             waiting = {
                 n
                 for n in waiting
                 if n in self._alive
-                and self._states.get(n) not in (NodeState.STOPPED, NodeState.FAULT)
+                and self._states.get(n) not in (LifecycleState.STOPPED, LifecycleState.FAULT)
             }
             time.sleep(0.005)
         if not waiting:
             out.safe_stop_s = time.monotonic() - t0
             unconfirmed = (
-                f" ({hung} hung: not confirmed by it)" if hung in ("controller", "rig") else ""
+                f" ({hung} hung: not confirmed by it)" if hung in (CONTROLLER, RIG) else ""
             )
             self._note(
                 Severity.INFO,

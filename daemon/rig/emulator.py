@@ -2,7 +2,8 @@
 
 The actuator plant (``[controller.actuator]``, ZOH at ``simulation.dt``, with its exact piston
 velocity) and the modified Dahl damper (``[damper]``) driven by the received coil current — the
-physics of the ``virtual`` backend, with the current as an input instead of a law — behind the
+:class:`~substructures.rig.simulated.SimulatedRig` of the ``virtual`` backend, with the current
+as an input instead of a law — behind the
 rths UDP protocol or an OpenFresco GenericTCP server. Commands step the physics: one step per
 step index (a gap in the indices, from lost commands, is filled by holding the last command, so
 emulated time follows the bridge's). Replies can be delayed (``latency + U(0, jitter)``) and
@@ -40,7 +41,6 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
-from daemon.rig.virtual import piston_velocity_stepper
 from messages.openfresco import (
     SIZES_COUNT,
     Action,
@@ -55,8 +55,7 @@ from messages.rig_udp import (
     decode_command,
     encode_reply,
 )
-from substructures.controller.actuator import Actuator
-from substructures.rig.dahl import DahlDamper
+from substructures.rig.simulated import SimulatedRig
 
 if TYPE_CHECKING:
     from daemon.config.root import RthsConfig
@@ -71,7 +70,9 @@ _MAX_CATCH_UP = 1000
 
 
 class RigPhysics:
-    """The emulated rig's physics: plant and damper stepped once per loop step.
+    """The emulated rig's physics: a :class:`SimulatedRig` driven by the received current.
+
+    One step per loop step; the last step's values are kept for the replies.
 
     Parameters
     ----------
@@ -81,17 +82,14 @@ class RigPhysics:
 
     def __init__(self, cfg: RthsConfig) -> None:
         self.dt = float(cfg.simulation.dt)
-        self.actuator = Actuator(cfg.controller.actuator, self.dt)
-        self._velocity = piston_velocity_stepper(self.actuator)
-        self.damper = DahlDamper(cfg.damper, self.dt)
+        self.sim = SimulatedRig(cfg.controller.actuator, cfg.damper, self.dt)
+        self.damper = self.sim.damper
         self.current_max = float(cfg.damper.current_max)
         self.reset()
 
     def reset(self) -> None:
         """At rest in neutral, no current."""
-        self.actuator.reset()
-        self._velocity.reset()
-        self.damper.reset()
+        self.sim.reset()
         self.x_m = 0.0
         self.v_m = 0.0
         self.force = float(self.damper.force_value)
@@ -107,9 +105,8 @@ class RigPhysics:
         """One step with command ``u`` (m) and coil current command ``current`` (A) held."""
         self.u = u
         self.current_cmd = current
-        self.x_m = self.actuator.step(u)
-        self.v_m = self._velocity.step(u)
-        self.force = float(self.damper.step(self.x_m, self.v_m, current))
+        self.x_m, self.v_m = self.sim.move(u)
+        self.force = self.sim.force_at(self.x_m, self.v_m, current)
 
     def tangent_stiffness(self) -> float:
         """dF/dx of the Dahl model in its present state (N/m)."""

@@ -38,42 +38,23 @@ import math
 import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
-from enum import Enum, IntEnum
 from typing import TYPE_CHECKING, Any, ClassVar
 
+from daemon.lifecycle import ReturnType
 from daemon.rig.law import CurrentLaw
-from messages.codes import REASON_TEXT, Reason, RigFlags, Severity
+from messages.codes import REASON_TEXT, LifecycleState, Reason, RigFlags, Severity
 
 if TYPE_CHECKING:
     from daemon.config.root import RthsConfig
     from daemon.rig.settings import InterlockLimits
 
 __all__ = [
-    "LifecycleState",
-    "ReturnType",
     "RigBackend",
     "RigCommand",
     "RigEvent",
     "RigState",
     "RigStats",
 ]
-
-
-class ReturnType(IntEnum):
-    """Result of a lifecycle transition or of a step's write/read (ros2_control's return_type)."""
-
-    OK = 0
-    ERROR = 1
-    DEACTIVATE = 2
-
-
-class LifecycleState(str, Enum):
-    """Lifecycle state of a backend."""
-
-    UNCONFIGURED = "unconfigured"
-    INACTIVE = "inactive"
-    ACTIVE = "active"
-    FINALIZED = "finalized"
 
 
 @dataclass(slots=True)
@@ -277,7 +258,7 @@ class RigBackend(ABC):
     def _transition(self, expect: LifecycleState, hook: Any, target: LifecycleState) -> ReturnType:
         if self.lifecycle is not expect:
             self.error_message = (
-                f"cannot do this from {self.lifecycle.value} (needs {expect.value})"
+                f"cannot do this from {self.lifecycle.name.lower()} (needs {expect.name.lower()})"
             )
             return ReturnType.ERROR
         try:
@@ -435,6 +416,14 @@ class RigBackend(ABC):
     def _check_measurement(self) -> tuple[Reason, float, str] | None:
         lim = self.limits
         st = self.state
+        s = st.x_m + st.v_m + st.force + st.current
+        if s - s != 0.0:  # NaN or infinite: beyond every limit
+            return (
+                Reason.NON_FINITE,
+                0.0,
+                f"non-finite measurement: x_m {st.x_m}, v_m {st.v_m}, force {st.force}, "
+                f"current {st.current}",
+            )
         if abs(st.x_m) > lim.stroke_max_m:
             return (
                 Reason.INTERLOCK_STROKE,
@@ -465,7 +454,7 @@ class RigBackend(ABC):
         During a safe stop the ramp's value is sent instead of ``u_c``, with zero current.
         """
         if self.lifecycle is not LifecycleState.ACTIVE:
-            self.error_message = f"write while {self.lifecycle.value}"
+            self.error_message = f"write while {self.lifecycle.name.lower()}"
             return ReturnType.ERROR
         k = cmd.step
         st = self.state
@@ -502,7 +491,7 @@ class RigBackend(ABC):
     def read(self) -> ReturnType:
         """Wait for the reply to the last command (at most the backend's reply timeout)."""
         if self.lifecycle is not LifecycleState.ACTIVE:
-            self.error_message = f"read while {self.lifecycle.value}"
+            self.error_message = f"read while {self.lifecycle.name.lower()}"
             return ReturnType.ERROR
         st = self.state
         stats = self.stats

@@ -21,7 +21,8 @@ from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
-from daemon.rig.interface import ReturnType, RigBackend
+from daemon.lifecycle import ReturnType
+from daemon.rig.interface import RigBackend
 from messages.codes import Reason
 from messages.openfresco import CTRL_SIZES, DAQ_SIZES, Action, encode_sizes, layout
 from messages.rig_udp import UdpRejectReason

@@ -8,72 +8,22 @@ the configured one; :func:`describe_backends` is what ``rths rig list`` prints.
 from __future__ import annotations
 
 import importlib
-from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from pydantic import BaseModel
 
-from daemon.rig.settings import InterlockLimits, OpenFrescoSettings, UdpSettings, VirtualSettings
+from daemon.rig.settings import BACKENDS, InterlockLimits
 
 if TYPE_CHECKING:
     from daemon.config.root import RthsConfig
     from daemon.rig.interface import RigBackend
 
 __all__ = [
-    "BACKENDS",
-    "BackendInfo",
     "backend_class",
     "create_backend",
     "describe_backends",
     "describe_interlocks",
 ]
-
-
-@dataclass(frozen=True)
-class BackendInfo:
-    """One rig backend: its name, where its class lives, its settings."""
-
-    name: str
-    target: str
-    """``module:Class`` of the implementation (imported on use)."""
-    settings: type[BaseModel]
-    section: str | None
-    """Config table of its settings (``rig.udp``), or None."""
-    hardware: bool
-    """True: a real actuator; the controller's plant model is not used."""
-    summary: str
-
-
-BACKENDS: dict[str, BackendInfo] = {
-    b.name: b
-    for b in (
-        BackendInfo(
-            "virtual",
-            "daemon.rig.virtual:VirtualRig",
-            VirtualSettings,
-            None,
-            False,
-            "plant model [controller.actuator] + Dahl MR damper [damper] + load cell, in process",
-        ),
-        BackendInfo(
-            "udp",
-            "daemon.rig.udp:UdpBridge",
-            UdpSettings,
-            "rig.udp",
-            True,
-            "real actuator and damper over the rths UDP protocol (deploy/udp-protocol.md)",
-        ),
-        BackendInfo(
-            "openfresco",
-            "daemon.rig.openfresco:OpenFrescoBridge",
-            OpenFrescoSettings,
-            "rig.openfresco",
-            True,
-            "real actuator and damper behind an OpenFresco GenericTCP server (rths is the client)",
-        ),
-    )
-}
-"""Every backend, in the order ``rths rig list`` shows them."""
 
 
 def backend_class(name: str) -> type[RigBackend]:

@@ -1,27 +1,37 @@
-"""Settings of the rig backends and of the interlocks: ``[rig.udp]``, ``[rig.openfresco]``,
-``[rig.interlock]``.
+"""The ``[rig]`` section: the backend, the damper's law, the load cell, the backends' own
+settings (``[rig.udp]``, ``[rig.openfresco]``) and the interlocks (``[rig.interlock]``).
 
 Frozen pydantic models with unknown fields refused; each field's description states its unit
-and is what ``rths rig list`` prints. They are composed into the ``[rig]`` section
-(:class:`daemon.loop.settings.RigConfig`), whose ``backend`` string chooses the backend.
+and is what ``rths rig list`` prints. :class:`RigConfig` is composed into
+:class:`~daemon.config.root.RthsConfig`; its ``backend`` string chooses the backend among
+:data:`BACKEND_NAMES`, the names of :mod:`daemon.rig.registry`.
 """
 
 from __future__ import annotations
 
-from typing import Annotated
+from dataclasses import dataclass
+from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field, model_validator
+from pydantic_core import PydanticCustomError
 
-__all__ = ["InterlockLimits", "OpenFrescoSettings", "UdpSettings", "VirtualSettings"]
+from substructures.params import DamperLaw, LoadCellParams, Params, SkyhookParams
+
+__all__ = [
+    "BACKENDS",
+    "BACKEND_NAMES",
+    "BackendInfo",
+    "InterlockLimits",
+    "OpenFrescoSettings",
+    "RigConfig",
+    "UdpSettings",
+    "VirtualSettings",
+]
 
 Port = Annotated[int, Field(ge=1, le=65535)]
 
 
-class _Section(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-
-class InterlockLimits(_Section):
+class InterlockLimits(Params):
     """Limits every rig backend enforces before anything is sent, and on what it measures.
 
     A command beyond a limit (or not finite) is never sent, neither clipped: the backend trips,
@@ -50,7 +60,7 @@ class InterlockLimits(_Section):
     )
 
 
-class VirtualSettings(_Section):
+class VirtualSettings(Params):
     """The ``virtual`` backend has no settings of its own.
 
     Its actuator is the ``[controller.actuator]`` plant, its damper the ``[damper]`` model under
@@ -58,7 +68,7 @@ class VirtualSettings(_Section):
     """
 
 
-class UdpSettings(_Section):
+class UdpSettings(Params):
     """The ``udp`` bridge: the rths rig protocol over UDP (deploy/udp-protocol.md)."""
 
     host: str = Field("127.0.0.1", min_length=1, description="the rig's address (IPv4 or name)")
@@ -74,7 +84,7 @@ class UdpSettings(_Section):
     )
 
 
-class OpenFrescoSettings(_Section):
+class OpenFrescoSettings(Params):
     """The ``openfresco`` bridge: OpenFresco's GenericTCP protocol, rths as the client."""
 
     host: str = Field("127.0.0.1", min_length=1, description="the GenericTCP server's address")
@@ -88,3 +98,148 @@ class OpenFrescoSettings(_Section):
     reply_timeout_ms: float = Field(
         1.0, gt=0, le=1000.0, description="wait for a step's daq answer at most this long (ms)"
     )
+
+
+@dataclass(frozen=True)
+class BackendInfo:
+    """One rig backend: its name, where its class lives, its settings."""
+
+    name: str
+    target: str
+    """``module:Class`` of the implementation (imported on use)."""
+    settings: type[Params]
+    section: str | None
+    """Config table of its settings (``rig.udp``), or None."""
+    hardware: bool
+    """True: a real actuator; the controller's plant model is not used."""
+    summary: str
+
+
+BACKENDS: dict[str, BackendInfo] = {
+    b.name: b
+    for b in (
+        BackendInfo(
+            "virtual",
+            "daemon.rig.virtual:VirtualRig",
+            VirtualSettings,
+            None,
+            False,
+            "plant model [controller.actuator] + Dahl MR damper [damper] + load cell, in process",
+        ),
+        BackendInfo(
+            "udp",
+            "daemon.rig.udp:UdpBridge",
+            UdpSettings,
+            "rig.udp",
+            True,
+            "real actuator and damper over the rths UDP protocol (deploy/udp-protocol.md)",
+        ),
+        BackendInfo(
+            "openfresco",
+            "daemon.rig.openfresco:OpenFrescoBridge",
+            OpenFrescoSettings,
+            "rig.openfresco",
+            True,
+            "real actuator and damper behind an OpenFresco GenericTCP server (rths is the client)",
+        ),
+    )
+}
+"""Every backend, in the order ``rths rig list`` shows them."""
+
+
+BACKEND_NAMES: tuple[str, ...] = tuple(BACKENDS)
+"""The ``rig.backend`` strings."""
+BackendName = Literal[BACKEND_NAMES]  # type: ignore[valid-type]
+
+
+def _default_law() -> DamperLaw:
+    return DamperLaw(kind="skyhook", skyhook=SkyhookParams(mode="clipped", c_sky=50e3))
+
+
+class RigConfig(Params):
+    """The rig: which backend is the actuator and the MR damper, and the damper's law.
+
+    ``virtual``: the actuator plant (``[controller.actuator]``) driving the modified Dahl MR
+    damper (``[damper]``), its current set by ``law``, measured by ``load_cell``. The default
+    law is the continuous (clipped) skyhook; the on-off skyhook's bang-bang current makes a
+    hybrid run very sensitive to the actuator's tracking error (see bench/accuracy.py).
+    """
+
+    backend: BackendName = Field(
+        "virtual",
+        description=(
+            "rig backend (daemon/rig, `rths rig list`): 'virtual' plant model + Dahl damper; "
+            "'udp', 'openfresco' bridges to a real actuator and damper"
+        ),
+    )
+    law: DamperLaw = Field(
+        default_factory=_default_law,
+        description="front damper law: passive, constant_current or skyhook (with its params)",
+    )
+    load_cell: LoadCellParams = LoadCellParams()
+    law_timing: Literal["same_step", "causal"] | None = Field(
+        None,
+        description=(
+            "what the law sees: 'same_step' the stroke x_m(k) of the step it sets the current "
+            "for (virtual only: the dataset's convention); 'causal' only measurements up to "
+            "k-1, extrapolated (what a hardware rig allows); None: same_step for virtual, "
+            "causal for udp/openfresco"
+        ),
+    )
+    udp: UdpSettings = UdpSettings()
+    openfresco: OpenFrescoSettings = OpenFrescoSettings()
+    interlock: InterlockLimits = InterlockLimits()
+
+    @model_validator(mode="after")
+    def _law_fits_rig(self) -> RigConfig:
+        law = self.law
+        # errors of the shape daemon.config.root.field_errors reports by their own location
+        hardware = BACKENDS[self.backend].hardware
+        if hardware and law.kind == "passive":
+            raise PydanticCustomError(
+                "cross_field",
+                "{reason}",
+                {
+                    "location": "rig.law.kind",
+                    "value": law.kind,
+                    "reason": f"a passive law replaces the MR damper by a linear one; the "
+                    f"'{self.backend}' backend drives the real damper's current "
+                    "(use skyhook or constant_current)",
+                },
+            )
+        if self.law_timing == "same_step" and hardware:
+            raise PydanticCustomError(
+                "cross_field",
+                "{reason}",
+                {
+                    "location": "rig.law_timing",
+                    "value": self.law_timing,
+                    "reason": f"a '{self.backend}' rig answers x_m(k) only with the command "
+                    "that already carries the current: use 'causal' (or leave it unset)",
+                },
+            )
+        if self.law_timing == "causal" and law.kind == "passive":
+            raise PydanticCustomError(
+                "cross_field",
+                "{reason}",
+                {
+                    "location": "rig.law_timing",
+                    "value": self.law_timing,
+                    "reason": "a passive law sets no current, so it has no timing",
+                },
+            )
+        top = {"skyhook": law.skyhook.current_max, "constant_current": law.current}.get(
+            law.kind, 0.0
+        )
+        if top > self.interlock.current_max_a:
+            raise PydanticCustomError(
+                "cross_field",
+                "{reason}",
+                {
+                    "location": "rig.interlock.current_max_a",
+                    "value": self.interlock.current_max_a,
+                    "reason": f"below the {top:g} A the law commands: every saturated command "
+                    "would trip the current interlock",
+                },
+            )
+        return self

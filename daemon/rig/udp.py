@@ -21,7 +21,8 @@ import time
 from collections import deque
 from typing import TYPE_CHECKING, ClassVar
 
-from daemon.rig.interface import ReturnType, RigBackend
+from daemon.lifecycle import ReturnType
+from daemon.rig.interface import RigBackend
 from messages.codes import Reason, RigFlags
 from messages.rig_udp import (
     CommandFlags,

@@ -1,119 +1,105 @@
-"""The ``virtual`` rig backend: the actuator plant model and the Dahl MR damper, in process.
+"""The ``virtual`` rig backend: the actuator plant and the Dahl MR damper, simulated in process.
 
-The same numerics as the in-process chain (:mod:`daemon.loop.steps`): the ``[controller.actuator]``
-plant ZOH-discretised at dt with its exact piston velocity (the plant's derivative s·G(s)), and
-:class:`~daemon.loop.steps.RigStep` — the modified Dahl damper under ``rig.law`` evaluated at the
-plant's x_m(k), then the load cell. Driven through the rig interface it gives, step for step, the
-values of :func:`daemon.loop.chain.run_chain` (a test holds the two equal), with the interlocks,
-the watchdog-free safe stop and the events of every backend.
+A mock of the lab's rig behind the same interface as the hardware bridges, as ros2_control's mock
+components are: the ``[controller.actuator]`` plant ZOH-discretised at dt with its exact piston
+velocity, the modified Dahl damper (``[damper]``) on it under ``rig.law``, and the load cell
+(``rig.load_cell``) — a :class:`~substructures.rig.simulated.SimulatedRig`. It has the interlocks,
+the safe-stop ramp and the events of every backend; what it lacks is a link that can fail.
+
+``rig.law_timing = "same_step"`` (its default): the law sets the current from the step's own
+stroke x_m(k), which the plant gives before the damper is stepped (the dataset's convention).
+``"causal"``: the current comes from :attr:`~daemon.rig.interface.RigBackend.law` before the
+step, as with a hardware rig — step for step what the ``udp`` bridge does against
+``rths rig-emulator``.
 """
 
 from __future__ import annotations
 
 from typing import TYPE_CHECKING, ClassVar
 
-import numpy as np
-
-from daemon.loop.steps import RigStep
-from daemon.rig.interface import ReturnType, RigBackend, RigCommand
+from daemon.lifecycle import ReturnType
+from daemon.rig.interface import RigBackend, RigCommand
 from messages.codes import RigFlags
-from substructures.controller.actuator import Actuator
-from substructures.controller.lti import LtiStepper, tf
-from substructures.rig.dahl import DahlDamper
+from substructures.rig.simulated import LoadCell, SimulatedRig
 
 if TYPE_CHECKING:
     from daemon.config.root import RthsConfig
 
-__all__ = ["VirtualRig", "piston_velocity_stepper"]
-
-
-def piston_velocity_stepper(actuator: Actuator) -> LtiStepper:
-    """A stepper of the actuator's exact velocity: s·G(s) discretised like the plant (m/s)."""
-    num, den = actuator.continuous.tf()
-    return LtiStepper(tf(np.polymul(num, [1.0, 0.0]), den).sample(actuator.dt))
+__all__ = ["VirtualRig"]
 
 
 class VirtualRig(RigBackend):
     """Actuator plant model + modified Dahl damper + load cell behind the rig interface.
 
-    ``rig.law_timing = "same_step"`` (default): the law is evaluated at the plant's x_m(k), as
-    in :class:`~daemon.loop.steps.RigStep` (which it uses). ``"causal"``: the current comes from
-    :attr:`law` before the step, as with a hardware rig, and the damper is driven with it —
-    step for step what the ``udp`` bridge does against ``rths rig-emulator``.
+    Parameters
+    ----------
+    cfg
+        The run configuration.
+    reference
+        True: the monolithic reference's perfect rig — the actuator is ideal (x_m = u_c, v_m =
+        the command's target velocity) and the load cell exact.
     """
 
     NAME: ClassVar[str] = "virtual"
     HARDWARE: ClassVar[bool] = False
 
-    def __init__(self, cfg: RthsConfig) -> None:
+    def __init__(self, cfg: RthsConfig, *, reference: bool = False) -> None:
         super().__init__(cfg)
-        self.actuator = Actuator(cfg.controller.actuator, self.dt)
-        self._velocity = piston_velocity_stepper(self.actuator)
-        self.rig = RigStep(cfg)
-        self.damper = DahlDamper(cfg.damper, self.dt)
-        cell = cfg.rig.load_cell
-        self._noise_rms = cell.noise_rms
-        self._full_scale = cell.full_scale_n
-        self._q = None if cell.adc_bits is None else 2.0 * cell.full_scale_n / 2.0**cell.adc_bits
-        self._seed = cell.seed
-        self._normal = np.random.default_rng(self._seed).standard_normal
+        law = cfg.rig.law
+        # same step: the rig's own law sets the current; causal: the current is given, to a
+        # damper at rest with no current, as the emulator's
+        own_law = law if self.law is None else None
+        self.sim = SimulatedRig(
+            cfg.controller.actuator, cfg.damper, self.dt, own_law, ideal_actuator=reference
+        )
+        self.load_cell = LoadCell(cfg.rig.load_cell, ideal=reference)
+        self._passive = law.kind == "passive"
+        self._saturates = law.kind == "skyhook" and law.skyhook.mode != "on_off"
+        self._i_max = min(cfg.damper.current_max, law.skyhook.current_max)
         self._stepped = False
-        self._flags = 0
         self._values: tuple[float, float, float, float, int] = (0.0, 0.0, 0.0, 0.0, 0)
 
     def on_activate(self) -> ReturnType:
-        self.actuator.reset()
-        self._velocity.reset()
-        self.rig.reset()
-        self.damper.reset()
-        self._normal = np.random.default_rng(self._seed).standard_normal
+        self.sim.reset()
+        self.load_cell.reset()
         return ReturnType.OK
-
-    def start_safe_stop(self, ramp_s: float | None = None) -> None:
-        super().start_safe_stop(ramp_s)
-        self.rig.start_safe_stop()
-
-    def _same_step(self, u: float, v_body: float, v_bogie: float) -> float:
-        x_m = self.actuator.step(u)
-        v_m = self._velocity.step(u)
-        g = self.rig.step(x_m, v_m, v_body, v_bogie)
-        self._values = (x_m, v_m, g.f_ss, g.current, g.flags)
-        self._stepped = True
-        return g.current_cmd
 
     def _current(self, cmd: RigCommand, u: float) -> float:
         if self.law is not None:
             return super()._current(cmd, u)
-        # the law needs x_m(k): the plant is strictly proper, so stepping it with u_c(k) gives
-        # x_m(k) first, and the damper is stepped at that stroke
-        return self._same_step(u, cmd.v_body, cmd.v_bogie)
-
-    def _load_cell(self, f: float) -> tuple[float, int]:
-        # the load cell of RigStep: white noise, then quantisation clipped to ±full scale
+        # same step: the plant is strictly proper, so stepping it with u_c(k) gives x_m(k)
+        # first, and the law sets the current at that stroke
+        sim = self.sim
+        x_m, v_m = sim.move(u, cmd.v_t)
+        f = sim.force_law(x_m, v_m, cmd.v_body, cmd.v_bogie)
         flags = 0
-        if self._noise_rms > 0.0:
-            f += self._noise_rms * self._normal()
-        q = self._q
-        if q is not None:
-            fs = self._full_scale
-            f = min(max(round(f / q) * q, -fs), fs)
-            if abs(f) >= fs:
-                flags |= RigFlags.FORCE_LIMIT
-        return f, flags
+        if self._saturates and sim.current_command >= self._i_max:
+            flags |= RigFlags.CURRENT_SATURATED
+        self._measure(x_m, v_m, f, flags)
+        self._stepped = True
+        return sim.current_command
+
+    def _measure(self, x_m: float, v_m: float, force: float, flags: int) -> None:
+        f, at_full_scale = self.load_cell.measure(force)
+        if at_full_scale:
+            flags |= RigFlags.FORCE_LIMIT
+        self._values = (x_m, v_m, f, self.sim.current, flags)
 
     def _send(self, step: int, u: float, current: float, safe_stop: bool) -> bool:
-        if self.law is not None:  # causal: the damper driven by the current sent
-            x_m = self.actuator.step(u)
-            v_m = self._velocity.step(u)
-            f, flags = self._load_cell(float(self.damper.step(x_m, v_m, current)))
-            self._values = (x_m, v_m, f, float(self.damper.current), flags)
-        elif not self._stepped:  # a safe-stop step: the damper's law is off (current 0)
-            self._same_step(u, 0.0, 0.0)
+        if self._stepped:  # the law's step already moved the rig
+            return True
+        # the current was given (causal law, a safe stop, a trip): the damper driven by it
+        sim = self.sim
+        x_m, v_m = sim.move(u)
+        # a linear damper (same step only) has no current to switch off
+        f = sim.force_law(x_m, v_m, 0.0, 0.0) if self._passive else sim.force_at(x_m, v_m, current)
+        self._measure(x_m, v_m, f, 0)
         return True
 
     def _receive(self) -> bool:
         st = self.state
-        st.x_m, st.v_m, st.force, st.current, self._flags = self._values
+        st.x_m, st.v_m, st.force, st.current, flags = self._values
+        self._flags = flags
         self._stepped = False
         return True
 

@@ -18,7 +18,7 @@ from daemon.errors import ExitCode, RthsError
 from daemon.transport.security import endpoint_host
 
 if TYPE_CHECKING:
-    from daemon.loop.settings import ZenohConfig
+    from daemon.transport.settings import ZenohConfig
 
 __all__ = ["RouterUnreachableError", "check_transport", "probe_endpoint"]
 

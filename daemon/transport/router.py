@@ -1,8 +1,8 @@
 """A Zenoh router from the rths package itself (``rths router``), for multi-host benches.
 
-Zenoh's Python API opens a router with ``mode: "router"`` (checked with eclipse-zenoh 1.10:
-processes in client mode that connect only to it exchange samples and liveliness through it),
-so a bench needs no separate ``zenohd`` binary. The router takes the ``[zenoh]`` section's TLS
+Zenoh's Python API opens a router with ``mode: "router"`` (processes in client mode that
+connect only to it exchange samples and liveliness through it: tests/daemon/transport), so a
+bench needs no separate ``zenohd`` binary. The router takes the ``[zenoh]`` section's TLS
 and access-control settings, multicast scouting stays off, and it listens on loopback unless
 told otherwise. :func:`serve_router` runs it until a stop is requested, reporting the sessions
 that come and go.
@@ -23,7 +23,7 @@ from daemon.transport.security import apply_security, non_loopback
 from daemon.transport.session import check_listen_free, open_session, resolve_listen
 
 if TYPE_CHECKING:
-    from daemon.loop.settings import ZenohConfig
+    from daemon.transport.settings import ZenohConfig
 
 __all__ = [
     "DEFAULT_ROUTER_PORT",

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from daemon.loop.settings import ZenohConfig
+    from daemon.transport.settings import ZenohConfig
 
 __all__ = [
     "ACL_MESSAGES",
@@ -31,7 +31,6 @@ __all__ = [
     "ListeningSocket",
     "access_control_json",
     "apply_security",
-    "endpoint_errors",
     "endpoint_host",
     "is_loopback_endpoint",
     "listening_sockets",
@@ -89,41 +88,6 @@ def is_loopback_endpoint(endpoint: str) -> bool:
 def non_loopback(endpoints: Iterable[str]) -> list[str]:
     """The endpoints that reach beyond this machine."""
     return [ep for ep in endpoints if not is_loopback_endpoint(ep)]
-
-
-def endpoint_errors(cfg: ZenohConfig) -> list[tuple[str, object, str]]:
-    """(location, value, reason) for every endpoint the security settings forbid.
-
-    With TLS on, every endpoint (listen, node_listen, connect, routers) must be ``tls/``; the
-    access control needs mutual TLS, which is how a peer's certificate name is known.
-    """
-    out: list[tuple[str, object, str]] = []
-    tls = cfg.tls
-    if tls.enabled:
-        groups = {
-            "zenoh.listen": cfg.listen,
-            "zenoh.node_listen": cfg.node_listen,
-            "zenoh.connect": cfg.connect or [],
-            "zenoh.routers": cfg.routers,
-        }
-        for loc, eps in groups.items():
-            bad = [ep for ep in eps if not ep.startswith("tls/")]
-            if bad:
-                out.append(
-                    (loc, bad, "TLS is enabled: every endpoint must be tls/HOST:PORT "
-                     "(Zenoh then refuses any other protocol)")
-                )  # fmt: skip
-    acl = cfg.access_control
-    if acl.enabled and not (tls.enabled and tls.mutual):
-        out.append(
-            (
-                "zenoh.access_control.enabled",
-                True,
-                "access control admits peers by their certificate name: it needs "
-                "[zenoh.tls] enabled = true and mutual = true",
-            )
-        )
-    return out
 
 
 def access_control_json(common_names: Iterable[str]) -> dict[str, Any]:

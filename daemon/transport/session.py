@@ -19,7 +19,7 @@ from contextlib import contextmanager
 from typing import Any
 
 from daemon.errors import ExitCode, InputError, RthsError
-from daemon.loop.settings import ZenohConfig
+from daemon.transport.settings import ZenohConfig
 
 __all__ = [
     "PortInUseError",
@@ -94,8 +94,8 @@ def open_session(conf: Any, close_timeout_s: float = 5.0) -> Iterator[Any]:
     """``with open_session(conf) as session``: a Zenoh session closed on exit, within a bound.
 
     The close runs on a helper thread and is waited for at most ``close_timeout_s``: a close
-    that hangs (seen once: a node told to stop while its supervisor was unreachable did not
-    exit within 15 s) is logged and left to the process exit, so shutdown stays bounded.
+    that hangs (a node told to stop while its supervisor is unreachable can wait on it) is
+    logged and left to the process exit, so shutdown stays bounded.
 
     Raises
     ------

@@ -8,8 +8,7 @@ seeds, the split, the whole configuration, the code version and the content hash
 
 Batches: a fixed run of consecutive conditions (``batch_size``, default 68, so the 135
 conditions make two batches, one per core). The cost of a step is mostly Python overhead paid
-once per batch, so few large batches are fastest: on the 2-core machine 135 conditions took
-~16 s of simulation in batches of 68 against ~34 s in batches of 15.
+once per batch, so few large batches are fastest (``bench/dataset.py`` measures it).
 
 Reproducibility: the bridge's eigen-analysis and the deck's temperature deformation are solved
 once, in the calling process, and shared by every batch; each worker runs numpy's BLAS on one

@@ -32,7 +32,8 @@ TARGETS: dict[str, float] = {
     "u_ss_pointwise_within_5pct": 0.95,
     "u_ss_pointwise_within_10pct": 0.99,
 }
-"""Issue 3's accuracy targets (the seed: all r > 0.9, most > 0.95; 97 % in ±10 %, 90 % in ±5 %)."""
+"""The accuracy targets of the LSTM substructure, stricter than the seed's (all r > 0.9, most
+> 0.95; 97 % within ±10 %, 90 % within ±5 %)."""
 
 
 def check_targets(report: dict[str, Any]) -> dict[str, dict[str, Any]]:

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
 
 from substructures.arx import ArxParams
+from substructures.params import Params
 
 __all__ = ["LstmParams", "wheelset_delays"]
 
@@ -14,7 +15,7 @@ PosInt = Annotated[int, Field(ge=1)]
 PositiveFloat = Annotated[float, Field(gt=0)]
 
 
-class LstmParams(BaseModel):
+class LstmParams(Params):
     """Architecture, training and inference settings of the LSTM numerical substructure.
 
     Training runs truncated back-propagation through time (``sequence_mode = "tbptt"``): each
@@ -25,8 +26,6 @@ class LstmParams(BaseModel):
     random windows of ``warmup_steps + chunk_length`` steps from zero state, the loss counted
     after the warm-up (the alternative that was compared; see the training module).
     """
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
 
     hidden_size: Annotated[int, Field(ge=1, le=1024)] = Field(
         64, description="LSTM units per layer (-)"

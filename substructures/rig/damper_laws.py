@@ -103,6 +103,19 @@ class DamperBank:
         return self._dahl.z.copy()
 
     @property
+    def single_damper(self) -> DahlDamper:
+        """The Dahl damper of a bank of one (what :meth:`force_single` steps).
+
+        Raises
+        ------
+        ValueError
+            The bank holds more than one damper.
+        """
+        if self._single is None:
+            raise ValueError("a bank of several dampers has no single damper")
+        return self._single
+
+    @property
     def n(self) -> int:
         """Number of dampers B."""
         return len(self.laws)

@@ -134,6 +134,10 @@ def write_log(tmp_path: Path) -> WriteLog:
     return build
 
 
+_CONTROLLER = ("x_t", "v_t", "u_c", "a0", "a1", "a2")
+_RIG = ("x_m", "v_m", "f_ss", "current_cmd", "current")
+
+
 def chain_steps(cfg: Any, n_steps: int, mono0: int = 10**12) -> list[StepRecord]:
     """Step records of ``run_chain(cfg, n_steps)``: what a live run with no misses records."""
     from daemon.loop.chain import run_chain
@@ -142,8 +146,9 @@ def chain_steps(cfg: Any, n_steps: int, mono0: int = 10**12) -> list[StepRecord]
     out = []
     for k in range(n_steps):
         u, a, vb, vg = (float(x) for x in res.outputs[k])
-        x_t, v_t, u_c, x_m, v_m, a0, a1, a2 = (float(x) for x in res.controller[k])
-        f, i_cmd, i, _, sv, flags = (float(x) for x in res.rig[k])
+        x_t, v_t, u_c, a0, a1, a2 = (float(getattr(res, n)[k]) for n in _CONTROLLER)
+        x_m, v_m, f, i_cmd, i = (float(getattr(res, n)[k]) for n in _RIG)
+        sv, flags = v_m, int(res.flags[k])
         out.append(
             StepRecord(
                 step=k, t=float(res.time[k]), tick_ns=mono0 + k * DT_NS, deadline_miss=False,

@@ -87,10 +87,10 @@ def test_step_record_from_decoded_messages() -> None:
     def dec(msg: object, send_ns: int) -> object:
         res = decode(encode(msg, "r", 9, send_ns), "r")  # type: ignore[arg-type]
         assert not hasattr(res, "reason")
-        return res
+        return res.header.send_ns, res.msg  # type: ignore[union-attr]
 
     num = dec(NumericalOutput(1e-3, 0.2, 0.01, -0.02, 3e-4, 50.0, 40.0), 1_000_150_000)
-    ctl = dec(ControllerOutput(1e-3, 0.03, 1.1e-3, 0.9e-3, 0.02, 1.0, 0.02, 2e-4, 0.01, -0.02, 9.0),
+    ctl = dec(ControllerOutput(1e-3, 0.03, 1.1e-3, 1.0, 0.02, 2e-4, 0.01, -0.02, 9.0, 1),
               1_000_260_500)  # fmt: skip
     rig = dec(RigOutput(75.0, 1.0, 0.9, 0.9e-3, 0.02, 5.0, 3), 1_000_300_000)
     rec = step_record(

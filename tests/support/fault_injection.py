@@ -46,7 +46,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from messages.codes import NodeState, Severity
+from messages.codes import LifecycleState, RigFlags, Severity
 from messages.definitions import (
     ControllerOutput,
     Event,
@@ -94,7 +94,7 @@ _STEP_KINDS = frozenset({"past_step", "future_step"})
 _STEPLESS: tuple[type[Message], ...] = (Event, Status)
 """Messages taken whatever their step (a status or an event is not a step's): a past or future
 step does not make them malformed, so their keys get another kind instead."""
-_STOPPING = (NodeState.SAFE_STOPPING, NodeState.STOPPED, NodeState.FAULT)
+_STOPPING = (LifecycleState.SAFE_STOPPING, LifecycleState.STOPPED, LifecycleState.FAULT)
 _PRE_INJECTION = ("faulted before the injection", "the run never reached")
 """Failures of a run that broke on its own before the fault was injected: run it again."""
 _RTHS = (sys.executable, "-m", "daemon.cli")
@@ -110,7 +110,7 @@ def _sample(cls: type[Message]) -> Message:
     if cls is NumericalOutput:
         return NumericalOutput(1e-3, 0.05, 0.01, -0.01, 1e-4, 100.0, 50.0)
     if cls is ControllerOutput:
-        return ControllerOutput(1e-3, 0.01, 1e-3, 1e-3, 0.01, 1.0, 0.025, 3e-4, 0.01, -0.01, 20.0)
+        return ControllerOutput(1e-3, 0.01, 1e-3, 1.0, 0.025, 3e-4, 0.01, -0.01, 20.0, 1)
     if cls is RigOutput:
         return RigOutput(100.0, 1.0, 0.9, 1e-3, 0.01, 10.0, 0)
     if cls is Event:
@@ -120,7 +120,7 @@ def _sample(cls: type[Message]) -> Message:
     if cls is Status:
         from messages.codes import NodeId
 
-        return Status(NodeId.RIG, NodeState.RUNNING, 1, 0, 1.0)
+        return Status(NodeId.RIG, LifecycleState.ACTIVE, 1, 0, 1.0)
     raise ValueError(f"no sample for {cls.__name__}")
 
 
@@ -199,7 +199,7 @@ class RunWatch:
         self._lock = threading.Lock()
         self.last_step: dict[str, int] = {}
         self.alive: set[str] = set()
-        self.statuses: list[tuple[int, str, NodeState, int, int]] = []
+        self.statuses: list[tuple[int, str, LifecycleState, int, int]] = []
         """(arrival monotonic ns, node, state, steps, rejected)."""
         self.last_controller: ControllerOutput | None = None
         self.last_rig: RigOutput | None = None
@@ -287,7 +287,7 @@ class RunWatch:
         return False
 
     def first_status(
-        self, after_ns: int, nodes: Iterable[str], states: Iterable[NodeState] = _STOPPING
+        self, after_ns: int, nodes: Iterable[str], states: Iterable[LifecycleState] = _STOPPING
     ) -> tuple[int, str] | None:
         """(arrival ns, node) of the first status of one of ``nodes`` in one of ``states``."""
         nodes, states = set(nodes), set(states)
@@ -297,7 +297,7 @@ class RunWatch:
                     return t, node
         return None
 
-    def last_status(self, node: str) -> tuple[NodeState, int, int] | None:
+    def last_status(self, node: str) -> tuple[LifecycleState, int, int] | None:
         """(state, steps, rejected) of ``node``'s latest status."""
         with self._lock:
             for _, n, state, steps, rejected in reversed(self.statuses):
@@ -306,7 +306,7 @@ class RunWatch:
         return None
 
     def wait_status(
-        self, nodes: Iterable[str], states: Iterable[NodeState], timeout_s: float
+        self, nodes: Iterable[str], states: Iterable[LifecycleState], timeout_s: float
     ) -> bool:
         """Every node in ``nodes`` has reported one of ``states`` (latest status)."""
         nodes, states = set(nodes), set(states)
@@ -684,14 +684,14 @@ def _supervisor_fault(
         res.detection_steps = res.detection_ms / 1e3 / cfg.tick_period
     ramp = cfg.loop.safe_stop_ramp_s
     stopped = watch.wait_status(
-        ("controller", "rig"), (NodeState.STOPPED, NodeState.FAULT), ramp + 5
+        ("controller", "rig"), (LifecycleState.STOPPED, LifecycleState.FAULT), ramp + 5
     )
     res.check(stopped, "controller and rig did not report their safe stop done")
-    ctl, rig = watch.last_controller, watch.last_rig
-    safe = ctl is not None and ctl.u_c == 0.0 and rig is not None and rig.current_cmd == 0.0
+    rig = watch.last_rig
+    safe = _rig_safe(watch)
     res.safe_stop = (
-        f"u_c {ctl.u_c if ctl else float('nan'):.3g} m, x_m {ctl.x_m if ctl else float('nan'):.3g} "
-        f"m, current cmd {rig.current_cmd if rig else float('nan'):.3g} A"
+        f"rig {watch.last_status('rig')}, x_m {rig.stroke if rig else float('nan'):.3g} m, "
+        f"current cmd {rig.current_cmd if rig else float('nan'):.3g} A"
     )
     res.check(safe, f"rig not in its safe state: {res.safe_stop}")
     if res.case.fault == "sigstop":
@@ -839,22 +839,30 @@ def _check_outcome(
         all(states.get(n) in ("STOPPED", "FAULT") for n in survivors),
         f"surviving nodes not stopped: {states}",
     )
-    if watch is not None and case.node != "controller":
-        ctl = watch.last_controller
-        res.check(ctl is not None and ctl.u_c == 0.0, "the actuator command did not reach 0")
-    if watch is not None and case.node == "numerical":
-        # the controller's ramp reaches the rig, whose replies carry the current it set
+    if watch is not None and case.node != "rig":
+        # the rig is the actuator: its backend ramps the command to neutral and reports STOPPED
+        # once there, its last outputs carrying the zero current it set (a killed rig took its
+        # actuator with it: a hardware rig's own watchdog holds it)
+        st = watch.last_status("rig")
+        res.check(st is not None and st[0] is LifecycleState.STOPPED, f"rig not stopped: {st}")
+        res.check(_rig_safe(watch), "the actuator command did not reach 0")
         rig = watch.last_rig
         res.check(rig is not None and rig.current_cmd == 0.0, "the damper current did not go to 0")
-    elif watch is not None and case.node == "controller":
-        # no more inputs reach the rig: its own status says it has set the current to zero
-        st = watch.last_status("rig")
-        res.check(st is not None and st[0] is NodeState.STOPPED, f"rig not stopped: {st}")
     ticked = res.steps_ticked or 0
     res.check(res.steps_recorded == ticked, f"log holds {res.steps_recorded} of {ticked} steps")
     res.check(res.log_complete is True, "the log is not complete")
     inject = res.inject_step or 0
     res.check(ticked > inject, f"ticked {ticked} ≤ the step at the injection {inject}")
+
+
+def _rig_safe(watch: RunWatch) -> bool:
+    """The rig reported its safe stop done (the ramp at neutral) with zero current commanded."""
+    st = watch.last_status("rig")
+    rig = watch.last_rig
+    stopped = st is not None and st[0] is LifecycleState.STOPPED
+    if not stopped or rig is None:
+        return False
+    return rig.current_cmd == 0.0 and bool(rig.flags & RigFlags.SAFE_STOP)
 
 
 def _check_flood(
@@ -903,12 +911,12 @@ def _check_untouched(res: CaseResult, cfg: Any, steps: list[Any]) -> None:
     """Replay the recorded forces offline: every recorded signal must match bit for bit."""
     import numpy as np
 
-    from daemon.loop.chain import run_chain
+    from daemon.loop.chain import recorded_decisions, run_chain
     from daemon.loop.steps import PhysicsBackend
 
     n = len(steps)
-    applied = np.array([0.0] + [s.f_ss_applied for s in steps[:-1]])
-    chain = run_chain(cfg, n, f_applied=applied, backend=PhysicsBackend(cfg))
+    applied, observed = recorded_decisions(steps)
+    chain = run_chain(cfg, n, f_applied=applied, observed=observed, numerical=PhysicsBackend(cfg))
     have = [s for s in steps if s.u_ss is not None]
     rec = np.array([[s.u_ss, s.a_body, s.v_body, s.v_bogie] for s in have])
     same = bool(np.array_equal(rec, chain.outputs[[s.step for s in have]]))

@@ -1,27 +1,25 @@
-"""The loop's node processes; none imports another. :data:`NODE_CLASSES` maps names to them."""
+"""The loop's node processes, one module each; none imports another."""
 
 from __future__ import annotations
 
 from daemon.loop.node import LoopNode
+from messages.keys import CONTROLLER, LOOP_NODES, NUMERICAL, RIG
 
-__all__ = ["NODE_CLASSES", "node_class"]
+__all__ = ["node_class"]
 
 
 def node_class(name: str) -> type[LoopNode]:
-    """The node class of ``name`` (``numerical``, ``controller`` or ``rig``)."""
-    if name == "numerical":
+    """The node class of ``name`` (one of :data:`messages.keys.LOOP_NODES`)."""
+    if name == NUMERICAL:
         from daemon.loop.nodes.numerical import NumericalNode
 
         return NumericalNode
-    if name == "controller":
+    if name == CONTROLLER:
         from daemon.loop.nodes.controller import ControllerNode
 
         return ControllerNode
-    if name == "rig":
+    if name == RIG:
         from daemon.loop.nodes.rig import RigNode
 
         return RigNode
-    raise ValueError(f"unknown node {name!r}; nodes are numerical, controller, rig")
-
-
-NODE_CLASSES: tuple[str, ...] = ("numerical", "controller", "rig")
+    raise ValueError(f"unknown node {name!r}; nodes are {', '.join(LOOP_NODES)}")

@@ -1,4 +1,4 @@
-"""The controller node: ATS compensation and the actuator plant, per NumericalOutput(k)."""
+"""The controller node: ATS compensation, per NumericalOutput(k), adapted on the rig's x_m."""
 
 from __future__ import annotations
 
@@ -7,11 +7,12 @@ import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
-from daemon.loop.node import LoopNode, ReturnType, check_finite
-from daemon.loop.steps import ControllerStep, ControllerValues
-from daemon.rig.registry import BACKENDS
+from daemon.lifecycle import ReturnType
+from daemon.loop.node import LoopNode, check_finite
+from daemon.loop.steps import ControllerStep
+from messages.codes import RigFlags
 from messages.definitions import ControllerOutput, Message, NumericalOutput, RigOutput
-from messages.keys import Keys
+from messages.keys import CONTROLLER, Keys
 from messages.wire import Decoded, Decoder
 
 if TYPE_CHECKING:
@@ -20,32 +21,27 @@ if TYPE_CHECKING:
 __all__ = ["ControllerNode"]
 
 
-def _out(c: ControllerValues, v_body: float, v_bogie: float, us: float) -> ControllerOutput:
-    x_t, v_t, u_c, x_m, v_m, a0, a1, a2 = c
-    return ControllerOutput(x_t, v_t, u_c, x_m, v_m, a0, a1, a2, v_body, v_bogie, us)
-
-
 class ControllerNode(LoopNode):
-    """u_c(k) from u_ss(k) by ATS, x_m(k) from the plant; ramps the actuator home on a stop."""
+    """u_c(k) from u_ss(k) by ATS; the rig (virtual or hardware) is the actuator.
 
-    NAME = "controller"
+    The rig's RigOutput(k) comes on a side subscription; if it has arrived, with a fresh
+    measurement, when NumericalOutput(k+1) does, the ATS adapts on its x_m(k) before commanding
+    k+1, else that measurement counts as missed (ControllerOutput.observed = 0).
+    """
+
+    NAME = CONTROLLER
     INPUT = NumericalOutput
-    STOP_CLOCKED = True
 
     def __init__(self, cfg: RthsConfig) -> None:
         super().__init__(cfg)
         self.numerics: ControllerStep | None = None
-        # a hardware rig is the actuator: adapt on its measured x_m (RigOutput), no plant model
-        self.measured = BACKENDS[cfg.rig.backend].hardware
-        self._meas: tuple[int, float, float] = (-1, math.nan, math.nan)
+        self._meas: tuple[int, float] = (-1, math.nan)
         self._rig_decoder: Decoder | None = None
 
     def input_key(self, keys: Keys) -> str:
         return keys.numerical_out
 
     def side_inputs(self, keys: Keys) -> list[tuple[str, Callable[[bytes], None]]]:
-        if not self.measured:
-            return []
         self._rig_decoder = Decoder(keys.run_id, (RigOutput,))
         return [(keys.rig_out, self._on_rig)]
 
@@ -55,10 +51,11 @@ class ControllerNode(LoopNode):
         res = dec.decode(data) if dec is not None else None
         if isinstance(res, Decoded):
             m: RigOutput = res.msg  # type: ignore[assignment]
-            self._meas = (res.header.step, m.stroke, m.stroke_velocity)
+            fresh = not m.flags & RigFlags.HELD  # HELD: the rig had no new measurement
+            self._meas = (res.header.step, m.stroke if fresh else math.nan)
 
     def on_configure(self) -> None:
-        self.numerics = ControllerStep(self.cfg, measured=self.measured)
+        self.numerics = ControllerStep(self.cfg)
 
     def on_activate(self) -> None:
         assert self.numerics is not None
@@ -68,25 +65,11 @@ class ControllerNode(LoopNode):
         ctl = self.numerics
         assert ctl is not None
         vb, vg = msg.v_body, msg.v_bogie  # type: ignore[attr-defined]
-        if self.measured:
-            km, x_m, v_m = self._meas
-            if km == k - 1:  # RigOutput(k−1) answers the last command
-                ctl.observe(x_m, v_m)
+        km, x_m = self._meas
+        if km == k - 1 and x_m == x_m:  # RigOutput(k−1) measured the last command's x_m
+            ctl.observe(x_m)
         c = ctl.step(msg.u_ss, vb, vg)  # type: ignore[attr-defined]
         check_finite(c, "the controller")
-        return ReturnType.OK, _out(c, vb, vg, (time.monotonic_ns() - t_in_ns) / 1e3)
-
-    def on_safe_stop(self, ramp_s: float) -> None:
-        assert self.numerics is not None
-        if not self.numerics.stopping:
-            self.numerics.start_safe_stop(ramp_s)
-
-    def safe_stop_tick(self, k: int) -> Message | None:
-        assert self.numerics is not None
-        t0 = time.monotonic_ns()
-        c = self.numerics.safe_stop_step()
-        return _out(c, 0.0, 0.0, (time.monotonic_ns() - t0) / 1e3)
-
-    def safe_stop_done(self) -> bool:
-        assert self.numerics is not None
-        return self.numerics.ramp_done
+        us = (time.monotonic_ns() - t_in_ns) / 1e3
+        out = ControllerOutput(c.x_t, c.v_t, c.u_c, c.a0, c.a1, c.a2, vb, vg, us, int(c.observed))
+        return ReturnType.OK, out

@@ -5,10 +5,11 @@ from __future__ import annotations
 import time
 from typing import TYPE_CHECKING, Any
 
-from daemon.loop.node import LoopNode, ReturnType, check_finite
+from daemon.lifecycle import ReturnType
+from daemon.loop.node import LoopNode, check_finite
 from daemon.loop.steps import LstmBackend, NumericalStep, PhysicsBackend, numerical_backend
 from messages.definitions import Message, NumericalOutput, Tick
-from messages.keys import Keys
+from messages.keys import NUMERICAL, Keys
 
 if TYPE_CHECKING:
     from daemon.config.root import RthsConfig
@@ -19,7 +20,7 @@ __all__ = ["NumericalNode"]
 class NumericalNode(LoopNode):
     """y(k) = [u_ss, a_body, v_body, v_bogie] and r(k) from the force the supervisor decided."""
 
-    NAME = "numerical"
+    NAME = NUMERICAL
     INPUT = Tick
 
     def __init__(self, cfg: RthsConfig) -> None:

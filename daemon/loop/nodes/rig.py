@@ -1,4 +1,4 @@
-"""The rig node: the MR damper's force F_ss(k) at the actuator's motion, per ControllerOutput(k)."""
+"""The rig node: the rig backend (``rig.backend``) stepped per ControllerOutput(k)."""
 
 from __future__ import annotations
 
@@ -7,14 +7,13 @@ import logging
 import time
 from typing import TYPE_CHECKING, Any
 
-from daemon.loop.node import LoopNode, ReturnType, StepFaultError, check_finite
-from daemon.loop.steps import RigStep, RigValues
-from daemon.rig.interface import ReturnType as BridgeResult
+from daemon.lifecycle import ReturnType
+from daemon.loop.node import LoopNode, StepFaultError
 from daemon.rig.interface import RigBackend, RigCommand
-from daemon.rig.registry import BACKENDS, create_backend
-from messages.codes import Reason, Severity
+from daemon.rig.registry import create_backend
+from messages.codes import LifecycleState, Reason, Severity
 from messages.definitions import ControllerOutput, Message, RigOutput
-from messages.keys import Keys
+from messages.keys import RIG, Keys
 
 if TYPE_CHECKING:
     from daemon.config.root import RthsConfig
@@ -24,26 +23,22 @@ __all__ = ["RigNode"]
 log = logging.getLogger("rths.rig")
 
 
-def _out(g: RigValues, us: float) -> RigOutput:
-    return RigOutput(g.f_ss, g.current_cmd, g.current, g.stroke, g.stroke_velocity, us, g.flags)
-
-
 class RigNode(LoopNode):
-    """The rig: virtual (``rig.backend = "virtual"``: Dahl damper, semi-active law, load cell at
-    the controller's plant position) or a hardware bridge (``udp``, ``openfresco``:
-    :mod:`daemon.rig`), which sends u_c to the real actuator and answers its measured x_m and
-    force; an interlock or watchdog trip of the bridge is a fault with its reason."""
+    """The rig: u_c(k) to the actuator, the measured x_m(k) and damper force F_ss(k) back.
 
-    NAME = "rig"
+    The backend (``virtual``, ``udp``, ``openfresco``: :mod:`daemon.rig`) is chosen by
+    configuration; this node never asks which. An interlock or watchdog trip of the backend is
+    a fault with its reason. During a safe stop the backend ramps the actuator to neutral with
+    zero current, stepped on this node's own clock.
+    """
+
+    NAME = RIG
     INPUT = ControllerOutput
+    STOP_CLOCKED = True
 
     def __init__(self, cfg: RthsConfig) -> None:
         super().__init__(cfg)
-        self.numerics: RigStep | None = None
-        self.bridge: RigBackend | None = None
-        self.hardware = BACKENDS[cfg.rig.backend].hardware
-        if self.hardware:  # the bridge ramps the real actuator on its own clock in a safe stop
-            self.STOP_CLOCKED = True  # type: ignore[misc]
+        self.backend: RigBackend = create_backend(cfg)
         self._cmd = RigCommand()
         self._stop_asked = False
 
@@ -51,91 +46,60 @@ class RigNode(LoopNode):
         return keys.controller_out
 
     def on_configure(self) -> None:
-        if not self.hardware:
-            self.numerics = RigStep(self.cfg)
-            return
-        self.bridge = create_backend(self.cfg)
-        if self.bridge.configure() is not BridgeResult.OK:
-            raise RuntimeError(f"rig backend {self.cfg.rig.backend}: {self.bridge.error_message}")
+        if self.backend.configure() is not ReturnType.OK:
+            raise RuntimeError(f"rig backend {self.backend.NAME}: {self.backend.error_message}")
 
     def on_activate(self) -> None:
-        if self.bridge is not None:
-            if self.bridge.activate() is not BridgeResult.OK:
-                raise RuntimeError(f"rig backend: {self.bridge.error_message}")
-            return
-        assert self.numerics is not None
-        self.numerics.reset()
-
-    def _force(self, msg: Message, t_in_ns: int) -> RigOutput:
-        rig = self.numerics
-        assert rig is not None
-        m: ControllerOutput = msg  # type: ignore[assignment]
-        g = rig.step(m.x_m, m.v_m, m.v_body, m.v_bogie)
-        check_finite(g[:5], "the rig")
-        return _out(g, (time.monotonic_ns() - t_in_ns) / 1e3)
+        if self.backend.activate() is not ReturnType.OK:
+            raise RuntimeError(f"rig backend {self.backend.NAME}: {self.backend.error_message}")
 
     def _exchange(self, k: int, msg: ControllerOutput | None, t_in_ns: int) -> RigOutput:
-        """One step of the hardware bridge; a trip outside a safe stop raises its fault."""
-        bridge = self.bridge
-        assert bridge is not None
+        """One step of the backend; a trip outside a safe stop raises its fault."""
+        backend = self.backend
         cmd = self._cmd
         cmd.step = k
         if msg is not None:
             cmd.u_c, cmd.x_t, cmd.v_t = msg.u_c, msg.x_t, msg.v_t
             cmd.v_body, cmd.v_bogie = msg.v_body, msg.v_bogie
-        rv = bridge.exchange(cmd)
+        rv = backend.exchange(cmd)
         trip = None
-        for ev in bridge.drain_events():
+        for ev in backend.drain_events():
             log.warning("step %d: %s %s: %s", ev.step, ev.severity.name, ev.reason.name, ev.message)
             if trip is None and ev.severity in (Severity.INTERLOCK, Severity.FAULT):
                 trip = ev
         if not self._stop_asked:
-            if rv is BridgeResult.ERROR:
-                raise StepFaultError(Reason.HARDWARE_ERROR, f"rig bridge: {bridge.error_message}")
+            if rv is ReturnType.ERROR:
+                raise StepFaultError(Reason.HARDWARE_ERROR, f"rig backend: {backend.error_message}")
             if trip is not None:
                 raise StepFaultError(trip.reason, trip.message, trip.value)
-        st = bridge.state
+        st = backend.state
         us = (time.monotonic_ns() - t_in_ns) / 1e3
         return RigOutput(st.force, st.current_cmd, st.current, st.x_m, st.v_m, us, st.flags)
 
     def step(self, k: int, msg: Message, t_in_ns: int) -> tuple[ReturnType, Message | None]:
-        if self.bridge is not None:
-            return ReturnType.OK, self._exchange(k, msg, t_in_ns)  # type: ignore[arg-type]
-        return ReturnType.OK, self._force(msg, t_in_ns)
+        return ReturnType.OK, self._exchange(k, msg, t_in_ns)  # type: ignore[arg-type]
 
     def on_safe_stop(self, ramp_s: float) -> None:
         self._stop_asked = True
-        if self.bridge is not None:
-            self.bridge.start_safe_stop(ramp_s)
-            return
-        assert self.numerics is not None
-        self.numerics.start_safe_stop()
+        self.backend.start_safe_stop(ramp_s)
 
     def safe_stop_tick(self, k: int) -> Message | None:
-        if self.bridge is None or self.bridge.lifecycle.value != "active":
+        if self.backend.lifecycle is not LifecycleState.ACTIVE:
             return None
         return self._exchange(k, None, time.monotonic_ns())
 
-    def safe_stop_input(self, k: int, msg: Message, t_in_ns: int) -> Message | None:
-        if self.bridge is not None:
-            return None  # the bridge's own ramp runs on the clock (safe_stop_tick)
-        return self._force(msg, t_in_ns)
-
     def safe_stop_done(self) -> bool:
-        return self.bridge is None or self.bridge.safe_stop_done
+        return self.backend.safe_stop_done
 
     def on_deactivate(self) -> None:
-        if self.bridge is not None:
-            log.info("bridge %s: %s", self.bridge.NAME, json.dumps(self.bridge.stats.as_dict()))
-            self.bridge.deactivate()
+        log.info("backend %s: %s", self.backend.NAME, json.dumps(self.backend.stats.as_dict()))
+        self.backend.deactivate()
 
     def on_cleanup(self) -> None:
-        if self.bridge is not None:
-            self.bridge.shutdown()
+        self.backend.shutdown()
 
     def on_error(self, exc: BaseException) -> bool:
-        if self.bridge is not None:
-            self.bridge.handle_error()
+        self.backend.handle_error()
         return False
 
     def manifest(self) -> dict[str, Any]:

@@ -74,8 +74,8 @@ def test_bad_input_exits_2(make_log, bad_logs, capsys) -> None:
 
 @pytest.mark.zenoh
 def test_replay_over_zenoh(write_log, fake_steps, capsys) -> None:
-    from daemon.loop.settings import ZenohConfig
     from daemon.transport.session import open_session, resolve_listen, zenoh_config
+    from daemon.transport.settings import ZenohConfig
 
     ev = EventRecord(0, "rig", "FAULT", "NODE_VANISHED", 20, "rig vanished", step=150)
     log = write_log("z.mcap", fake_steps(200), events=[ev], run_id="zrun")

@@ -149,8 +149,8 @@ def test_reorder_window() -> None:
 
 @pytest.mark.zenoh
 def test_subscriber_receives_the_replay_in_order(log: Path) -> None:
-    from daemon.loop.settings import ZenohConfig
     from daemon.transport.session import open_session, resolve_listen, zenoh_config
+    from daemon.transport.settings import ZenohConfig
 
     zc = ZenohConfig()
     ep = resolve_listen(["tcp/127.0.0.1:0"])

@@ -10,7 +10,7 @@ import pytest
 
 from daemon.config.root import RthsConfig
 from daemon.log.reader import LogReader
-from daemon.loop.chain import run_chain
+from daemon.loop.chain import recorded_decisions, run_chain
 
 
 def _replays_exactly(cfg: RthsConfig, path: Path) -> int:
@@ -23,8 +23,8 @@ def _replays_exactly(cfg: RthsConfig, path: Path) -> int:
     steps = list(LogReader(path).steps())
     n = len(steps)
     assert [s.step for s in steps] == list(range(n))
-    applied = np.array([0.0] + [s.f_ss_applied for s in steps[:-1]])
-    chain = run_chain(cfg, n, f_applied=applied)
+    applied, observed = recorded_decisions(steps)
+    chain = run_chain(cfg, n, f_applied=applied, observed=observed)
     have = [s for s in steps if s.u_ss is not None]  # a step that missed may have none
     assert len(have) >= 50
     rec = np.array([[s.u_ss, s.a_body, s.v_body, s.v_bogie] for s in have])

@@ -5,10 +5,11 @@ import pytest
 
 from daemon.config.root import RthsConfig, config_from_mapping
 from daemon.loop.chain import accuracy, run_chain
-from daemon.loop.steps import ControllerStep, PhysicsBackend, RigStep, damper_law
+from daemon.loop.steps import ControllerStep, PhysicsBackend
 from substructures.controller.actuator import Actuator
 from substructures.controller.ats import Ats, simulate_tracking
 from substructures.rig.damper_laws import DamperBank
+from substructures.rig.simulated import SimulatedRig
 from substructures.train_bridge import simulate
 
 CFG = RthsConfig()
@@ -22,8 +23,8 @@ def backend() -> PhysicsBackend:
 
 def test_reference_is_the_physics_model_with_the_damper_inside(backend: PhysicsBackend) -> None:
     """The chain's reference equals the dataset path: simulate() with a DamperBank."""
-    ref = run_chain(CFG, 600, reference=True, backend=backend)
-    bank = DamperBank([damper_law(CFG)], CFG.damper, CFG.step_dt)
+    ref = run_chain(CFG, 600, reference=True, numerical=backend)
+    bank = DamperBank([CFG.rig.law], CFG.damper, CFG.step_dt)
     mono = simulate(backend.model, bank.force, n_steps=600, record_contact=False)
     np.testing.assert_array_equal(ref.outputs, mono.outputs[0])
     np.testing.assert_array_equal(ref.f_applied, mono.inputs[0, :, 0])
@@ -32,8 +33,8 @@ def test_reference_is_the_physics_model_with_the_damper_inside(backend: PhysicsB
 
 
 def test_hybrid_run_is_within_3_percent_and_ats_removes_the_lag(backend: PhysicsBackend) -> None:
-    ref = run_chain(CFG, N, reference=True, backend=backend)
-    hyb = run_chain(CFG, N, backend=backend)
+    ref = run_chain(CFG, N, reference=True, numerical=backend)
+    hyb = run_chain(CFG, N, numerical=backend)
     acc = accuracy(hyb, ref, CFG.step_dt)
     for name in ("a_body", "u_ss", "v_body"):
         assert abs(acc["peak_value_error"][name]) <= 0.03, (name, acc)
@@ -41,19 +42,19 @@ def test_hybrid_run_is_within_3_percent_and_ats_removes_the_lag(backend: Physics
     assert acc["tracking"]["nrmse"] <= 0.01
     # without compensation the plant lags by about 20-25 ms and tracks far worse
     off = config_from_mapping({"controller": {"ats": {"enabled": False}}})
-    unc = accuracy(run_chain(off, N, backend=backend), ref, CFG.step_dt)
+    unc = accuracy(run_chain(off, N, numerical=backend), ref, CFG.step_dt)
     assert 0.015 <= unc["tracking"]["delay_s"] <= 0.03
     assert unc["tracking"]["nrmse"] > 3 * acc["tracking"]["nrmse"]
     assert unc["peak_error"]["a_body"] > acc["peak_error"]["a_body"]
 
 
 def test_hybrid_run_on_the_bundled_lstm_is_within_3_percent(backend: PhysicsBackend) -> None:
-    """Issue 4's closed-loop accuracy with the default backend, against the same physics
+    """The closed-loop accuracy with the default backend, against the same physics
     reference (the whole crossing is bench/accuracy.py --backend lstm)."""
     from daemon.loop.steps import LstmBackend
 
-    ref = run_chain(CFG, N, reference=True, backend=backend)
-    hyb = run_chain(CFG, N, backend=LstmBackend(CFG))
+    ref = run_chain(CFG, N, reference=True, numerical=backend)
+    hyb = run_chain(CFG, N, numerical=LstmBackend(CFG))
     acc = accuracy(hyb, ref, CFG.step_dt)
     for name in ("a_body", "u_ss", "v_body"):
         assert abs(acc["peak_value_error"][name]) <= 0.03, (name, acc)
@@ -63,11 +64,11 @@ def test_hybrid_run_on_the_bundled_lstm_is_within_3_percent(backend: PhysicsBack
 
 def test_replaying_the_applied_forces_reproduces_a_run(backend: PhysicsBackend) -> None:
     """Forces handed to the numerical step fix the whole run, held forces included."""
-    run = run_chain(CFG, 400, backend=backend)
+    run = run_chain(CFG, 400, numerical=backend)
     held = run.f_applied.copy()
     held[100:110] = held[99]  # as the supervisor does after ten misses
-    a = run_chain(CFG, 400, backend=backend, f_applied=held)
-    b = run_chain(CFG, 400, backend=backend, f_applied=held)
+    a = run_chain(CFG, 400, numerical=backend, f_applied=held)
+    b = run_chain(CFG, 400, numerical=backend, f_applied=held)
     np.testing.assert_array_equal(a.outputs, b.outputs)
     np.testing.assert_array_equal(a.outputs[:100], run.outputs[:100])
     assert not np.array_equal(a.outputs[100:], run.outputs[100:])
@@ -80,7 +81,14 @@ def test_controller_step_is_the_ats_loop_and_its_velocity_is_the_pistons() -> No
     x_t = 2e-3 * np.sin(2 * np.pi * 1.0 * t) + 0.5e-3 * np.sin(2 * np.pi * 3.3 * t)
     v_t = np.gradient(x_t, dt)
     ctl = ControllerStep(cfg)
-    vals = np.array([ctl.step(x, v, 0.0) for x, v in zip(x_t, v_t, strict=True)])
+    plant = SimulatedRig(cfg.controller.actuator, cfg.damper, dt)
+    rows = []
+    for x, v in zip(x_t, v_t, strict=True):  # command, the rig's plant, observe
+        c = ctl.step(x, v, 0.0)
+        x_m, v_m = plant.move(c.u_c)
+        ctl.observe(x_m)
+        rows.append((c.x_t, c.v_t, c.u_c, x_m, v_m, *ctl.ats.coefficients))
+    vals = np.array(rows)
     ref = simulate_tracking(
         x_t, Actuator(cfg.controller.actuator, dt), Ats(cfg.controller.ats, dt), velocity=v_t
     )
@@ -97,51 +105,6 @@ def test_controller_step_is_the_ats_loop_and_its_velocity_is_the_pistons() -> No
     v_ref = (x_f[ks * m + 1] - x_f[ks * m - 1]) / (2 * h)
     v_m = vals[ks, 4]
     assert np.max(np.abs(v_m - v_ref)) < 1e-3 * np.max(np.abs(v_m))
-
-
-def test_safe_stop_ramps_the_actuator_home_and_the_current_to_zero() -> None:
-    cfg = CFG
-    ctl = ControllerStep(cfg)
-    rig = RigStep(cfg)
-    for k in range(300):  # get the actuator and the damper moving
-        x = 3e-3 * np.sin(2 * np.pi * k * cfg.step_dt)
-        c = ctl.step(x, 0.02, -0.01)
-        rig.step(c.x_m, c.v_m, 0.02, -0.01)
-    u0 = ctl._u_last
-    assert abs(u0) > 1e-4
-    ctl.start_safe_stop(0.1)  # 50 steps
-    rig.start_safe_stop()
-    cmds, currents = [], []
-    while not ctl.ramp_done:
-        c = ctl.safe_stop_step()
-        g = rig.step(c.x_m, c.v_m, 0.02, -0.01)
-        cmds.append(c.u_c)
-        currents.append(g.current)
-        assert g.current_cmd == 0.0
-    assert len(cmds) == 50 and cmds[-1] == 0.0
-    assert np.all(np.diff(np.abs(cmds)) <= 1e-15)  # monotone towards neutral
-    assert currents[-1] < currents[0] and np.all(np.diff(currents) <= 1e-15)
-    for _ in range(500):  # the plant settles at neutral once the ramp is done
-        c = ctl.safe_stop_step()
-    assert abs(c.x_m) < 1e-6
-
-
-def test_load_cell_noise_and_quantisation() -> None:
-    snr = config_from_mapping({"rig": {"load_cell": {"snr_db": 60.0, "full_scale_n": 10e3}}})
-    assert snr.rig.load_cell.noise_rms == pytest.approx(10.0)
-    clean, noisy = RigStep(CFG), RigStep(snr)
-    d = [
-        noisy.step(1e-3, 0.01, 0.02, 0.0).f_ss - clean.step(1e-3, 0.01, 0.02, 0.0).f_ss
-        for _ in range(4000)
-    ]
-    assert np.std(d) == pytest.approx(10.0, rel=0.05)
-    q = config_from_mapping({"rig": {"load_cell": {"adc_bits": 12, "full_scale_n": 8192.0}}})
-    rig = RigStep(q)
-    forces = [
-        rig.step(1e-3 * np.sin(k / 30), 0.03 * np.cos(k / 30), 0.02, 0.0).f_ss for k in range(300)
-    ]
-    assert np.allclose(np.array(forces) / 4.0, np.round(np.array(forces) / 4.0))  # 2·8192/2¹²
-    assert RigStep(snr, reference=True).noise_rms == 0.0
 
 
 def test_lstm_backend_sees_the_rail_the_physics_model_sees(

@@ -24,7 +24,7 @@ import pytest
 
 from daemon.config.root import RthsConfig, config_from_mapping
 from daemon.log.reader import LogReader
-from daemon.loop.chain import run_chain
+from daemon.loop.chain import recorded_decisions, run_chain
 from daemon.loop.launcher import run_loop
 from daemon.loop.steps import LstmBackend, PhysicsBackend
 from daemon.transport.session import resolve_listen
@@ -59,8 +59,8 @@ def _replay_check(cfg: RthsConfig, path: Path, backend: Any) -> list[Any]:
     steps = list(LogReader(path).steps())
     n = len(steps)
     assert [s.step for s in steps] == list(range(n))
-    applied = np.array([0.0] + [s.f_ss_applied for s in steps[:-1]])
-    chain = run_chain(cfg, n, f_applied=applied, backend=backend)
+    applied, observed = recorded_decisions(steps)
+    chain = run_chain(cfg, n, f_applied=applied, observed=observed, numerical=backend)
     # a message that reached the supervisor only after its step was closed is not in the
     # record; how many depends on the machine's load, so only a floor is asserted
     have = [s for s in steps if s.u_ss is not None]

@@ -17,13 +17,11 @@ from typing import Any
 import numpy as np
 import pytest
 
-from daemon.config.root import RthsConfig, config_from_mapping
+from daemon.config.root import config_from_mapping
 from daemon.log.recorder import Recorder
 from daemon.loop.chain import run_chain
 from daemon.loop.steps import PhysicsBackend
-from daemon.rig.chain import run_rig_chain
 from daemon.rig.emulator import RigEmulator
-from daemon.rig.virtual import VirtualRig
 from messages.codes import Reason, RigFlags
 
 N = 1500  # 3 s of the route: the approach and the first metres of the side span
@@ -33,27 +31,16 @@ def _peak_diff(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.max(np.abs(a - b)) / np.max(np.abs(a)))
 
 
-def test_virtual_backend_is_the_in_process_chain(numerical: PhysicsBackend) -> None:
-    # the rig interface around the plant model and RigStep changes nothing (same_step law)
-    cfg = RthsConfig()
-    ref = run_chain(cfg, N, backend=numerical)
-    res = run_rig_chain(cfg, N, VirtualRig(cfg), numerical=numerical)
-    assert res.outcome == "completed" and res.fresh.all()
-    np.testing.assert_array_equal(res.a_body, ref.a_body)
-    np.testing.assert_array_equal(res.f_ss, ref.f_ss)
-    np.testing.assert_array_equal(res.x_m, ref.x_m)
-
-
 @pytest.mark.parametrize("emulator", ["udp", "openfresco"], indirect=True)
 def test_same_plant_zero_latency_matches_virtual(
     emulator: RigEmulator, numerical: PhysicsBackend, bridge_config: Any
 ) -> None:
     proto = emulator.protocol
     cfg = bridge_config(proto, emulator.address[1])
-    virtual = run_rig_chain(
+    virtual = run_chain(
         config_from_mapping({"rig": {"law_timing": "causal"}}), N, numerical=numerical
     )
-    res = run_rig_chain(cfg, N, numerical=numerical)
+    res = run_chain(cfg, N, numerical=numerical)
     assert res.outcome == "completed", res.events
     assert res.stats["missed"] == 0 and res.stats["rejected"] == {}
     assert res.flags[0] & RigFlags.HARDWARE
@@ -71,7 +58,7 @@ def test_latency_and_loss_complete_with_misses_counted(
     emulator.latency_s = 0.5e-3
     emulator.loss = 0.01
     cfg = bridge_config(emulator.protocol, emulator.address[1], reply_timeout_ms=20.0)
-    res = run_rig_chain(cfg, 1000, numerical=numerical)
+    res = run_chain(cfg, 1000, numerical=numerical)
     assert res.outcome == "completed", res.events
     lost = emulator.stats.lost_in + emulator.stats.lost_out
     missed = res.stats["missed"]
@@ -120,7 +107,7 @@ def test_emulator_killed_mid_run_safe_stop_and_every_step_in_the_mcap(
         rec = Recorder(path, run_id="rig-kill-test")
         rec.start()
         try:
-            res = run_rig_chain(cfg, 2000, numerical=numerical, rate_hz=500.0, recorder=rec)
+            res = run_chain(cfg, 2000, numerical=numerical, rate_hz=500.0, recorder=rec)
         finally:
             rec.finish({"outcome": "test"})
     finally:
@@ -142,7 +129,7 @@ def test_emulator_killed_mid_run_safe_stop_and_every_step_in_the_mcap(
     tick = {s.step: s.tick_ns for s in LogReader(path).steps()}
     detect_ms = (tick[k] - killed[0]) / 1e6 + 1.0
     print(f"emulator killed: watchdog trip {detect_ms:.1f} ms later, at step {k}")
-    assert detect_ms <= 50.0  # issue 7: a crash detected within 50 ms (25 steps)
+    assert detect_ms <= 50.0  # a crash detected within 50 ms (25 steps)
     assert res.stop_steps == round(0.05 / 0.002)  # the ramp went on without answers
     reader = LogReader(path)
     steps = [s.step for s in reader.steps()]

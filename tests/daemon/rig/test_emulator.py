@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 
 from daemon.config.root import RthsConfig
+from daemon.lifecycle import ReturnType
 from daemon.rig.emulator import RigEmulator, RigPhysics
-from daemon.rig.interface import ReturnType, RigCommand
+from daemon.rig.interface import RigCommand
 from daemon.rig.openfresco import OpenFrescoBridge
 from daemon.rig.udp import UdpBridge
 from messages.codes import Reason

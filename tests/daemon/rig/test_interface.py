@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 
 from daemon.config.root import RthsConfig, config_from_mapping
-from daemon.rig.interface import LifecycleState, ReturnType, RigBackend, RigCommand
+from daemon.lifecycle import ReturnType
+from daemon.rig.interface import RigBackend, RigCommand
 from daemon.rig.law import CurrentLaw
 from daemon.rig.registry import BACKENDS, backend_class, create_backend
-from messages.codes import Reason, RigFlags, Severity
+from messages.codes import LifecycleState, Reason, RigFlags, Severity
 from substructures.params import DahlParams, DamperLaw, SkyhookParams
 
 
@@ -213,7 +214,7 @@ def test_law_clipped_inverts_the_dahl_model_at_the_estimate() -> None:
 
 
 def test_registry_matches_the_config_choices() -> None:
-    from daemon.loop.settings import RigConfig
+    from daemon.rig.settings import RigConfig
 
     choices = RigConfig.model_fields["backend"].annotation.__args__  # type: ignore[union-attr]
     assert set(choices) == set(BACKENDS)

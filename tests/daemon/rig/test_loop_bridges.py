@@ -18,9 +18,9 @@ import pytest
 
 from daemon.config.root import RthsConfig, config_from_mapping
 from daemon.log.reader import LogReader
+from daemon.loop.chain import recorded_decisions, run_chain
 from daemon.loop.launcher import run_loop
 from daemon.loop.steps import PhysicsBackend
-from daemon.rig.chain import run_rig_chain
 from messages.codes import RigFlags
 
 pytestmark = pytest.mark.zenoh
@@ -57,7 +57,7 @@ def _cfg(port: int, **sections: Any) -> RthsConfig:
         "rig": {
             "backend": "udp",
             "udp": {"port": port, "reply_timeout_ms": 1.5},
-            # 25 steps = 50 ms (issue 7's detection bound): this shared VM starves a process
+            # 25 steps = 50 ms (the detection bound): this shared VM starves a process
             # for a few ms now and then, which 5 steps would take for a dead rig
             "interlock": {"watchdog_steps": 25},
         },
@@ -97,9 +97,9 @@ def test_loop_through_udp_equals_the_virtual_rig(tmp_path: Path, ss_numerical: A
     n = len(steps)
     assert [s.step for s in steps] == list(range(n)) and n == 300
     # replay the supervisor's force decisions through the virtual rig under the same law
-    applied = np.array([0.0] + [s.f_ss_applied for s in steps[:-1]])
+    applied, observed = recorded_decisions(steps)
     causal = cfg.model_copy(update={"rig": cfg.rig.model_copy(update={"backend": "virtual"})})
-    ref = run_rig_chain(causal, n, numerical=ss_numerical, f_applied=applied)
+    ref = run_chain(causal, n, numerical=ss_numerical, f_applied=applied, observed=observed)
     ok = [s for s in steps if s.a_body is not None and s.rig_flags is not None]
     assert len(ok) >= 0.1 * n  # steps whose rig values reached the supervisor in time
     idx = np.array([s.step for s in ok])
@@ -135,9 +135,9 @@ def test_loop_with_latency_and_loss_completes_counting_misses(tmp_path: Path) ->
     line = next(
         ln
         for ln in (path.with_suffix(".logs") / "rig.log").read_text().splitlines()
-        if "bridge udp:" in ln
+        if "backend udp:" in ln
     )
-    stats = json.loads(line.split("bridge udp: ", 1)[1])
+    stats = json.loads(line.split("backend udp: ", 1)[1])
     assert stats["steps"] >= 500 and 1 <= stats["missed"] <= 0.2 * stats["steps"]
     with_rig = [s for s in steps if s.rig_flags is not None]
     held = [s for s in with_rig if s.rig_flags & RigFlags.HELD]

@@ -12,7 +12,8 @@ from typing import Any
 
 import pytest
 
-from daemon.rig.interface import ReturnType, RigCommand
+from daemon.lifecycle import ReturnType
+from daemon.rig.interface import RigCommand
 from daemon.rig.udp import UdpBridge
 from messages.codes import Reason, Severity
 from messages.rig_udp import (

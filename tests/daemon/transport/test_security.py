@@ -25,7 +25,6 @@ pytest.importorskip("cryptography")
 from daemon.config.root import RthsConfig, config_from_mapping
 from daemon.errors import ConfigError
 from daemon.loop.launcher import run_loop
-from daemon.loop.settings import ZenohConfig
 from daemon.transport.certs import generate_certificates
 from daemon.transport.security import (
     is_loopback_endpoint,
@@ -33,6 +32,7 @@ from daemon.transport.security import (
     non_loopback,
 )
 from daemon.transport.session import open_session, resolve_listen, zenoh_config
+from daemon.transport.settings import ZenohConfig
 
 pytestmark = pytest.mark.zenoh
 

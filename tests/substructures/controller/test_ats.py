@@ -60,7 +60,7 @@ def test_converges_to_the_reference_coefficients(runs: dict, mode: str) -> None:
 def test_tracking_error_and_residual_delay(runs: dict, mode: str) -> None:
     r = runs[mode]
     x_t, x_m = r.target[SETTLED], r.measured[SETTLED]
-    # domain.md §1: 0.41 %; issue 4 asks ≤ 1 % and ≤ 1 ms residual lag (25 ms uncompensated)
+    # domain.md §1: 0.41 %; the target is ≤ 1 % and ≤ 1 ms residual lag (25 ms uncompensated)
     assert nrmse(x_t, x_m) < 0.0041
     assert abs(cross_correlation_delay(x_t, x_m, DT)) < 1e-3
 
