@@ -11,7 +11,7 @@ its outputs are then not the physics, its cost per step is the same.
 
 First a bare pacing loop (the supervisor's clock alone, no nodes) measures the machine's own
 floor: on a shared VM the hypervisor's stalls skip slots whatever rths does. Prints per run:
-steps, misses (late steps + skipped slots), whole-step latency p50/p99/p99.9/max (µs, Tick
+steps, misses (late steps + skipped slots), whole-step latency p50/p99/p99.9/max (µs, slot
 sent → RigOutput received by the supervisor), the supervisor's wake-up lateness, and each
 hop's median (from the log). ``--json`` prints the same as one JSON object, with the machine's
 load average before and after.

@@ -26,14 +26,14 @@ from messages.definitions import (
     NumericalOutput,
     RigOutput,
     Status,
-    Tick,
 )
 from messages.records import StepRecord, record_to_json
 from messages.wire import Decoded, Decoder, Encoder
 
 SAMPLES = {
-    MessageType.TICK: Tick(0.004, -123.25),
-    MessageType.NUMERICAL_OUTPUT: NumericalOutput(1e-3, -0.25, 0.012, -0.03, 2e-4, 55.5, 80.0),
+    MessageType.NUMERICAL_OUTPUT: NumericalOutput(
+        1e-3, -0.25, 0.012, -0.03, 2e-4, 55.5, 80.0, 3.0, 410.0, 10**12, 0, 0
+    ),
     MessageType.CONTROLLER_OUTPUT: ControllerOutput(
         1e-3, 0.01, 1.02e-3, 1.01, 0.025, 3.1e-4, 0.012, -0.03, 12.0, 1
     ),

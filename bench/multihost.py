@@ -2,7 +2,7 @@
 
 The same short RTHS twice: once with the supervisor in a hub namespace and each node in its own
 namespace, joined by veth pairs (real TCP through a kernel IP hop; ``tests/support/netlab.py``),
-once with every process on loopback. Prints the whole-step latency (Tick(k) sent → RigOutput(k)
+once with every process on loopback. Prints the whole-step latency (slot k's start → RigOutput(k)
 received, on the supervisor's clock) p50 / p99 and the per-hop medians of each, and the difference.
 Needs root (``ip netns``); ``--router`` puts an ``rths router`` in the hub and every process in
 client mode.

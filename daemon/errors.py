@@ -28,6 +28,8 @@ class ExitCode(IntEnum):
     """A fault during a run (a node vanished, an interlock tripped); the rig was stopped safely."""
     CHECK_FAILED = 6
     """``rths doctor``: a check of the machine failed (the table names it)."""
+    DEGRADED = 7
+    """A run completed, but missed more of its deadlines than ``loop.miss_budget`` allows."""
     INTERRUPTED = 130
     """Stopped by the user (Ctrl-C / SIGTERM) before the planned end; logs were finished."""
 

@@ -30,7 +30,6 @@ from messages.definitions import (
     NumericalOutput,
     RigOutput,
     Status,
-    Tick,
 )
 from messages.keys import Keys, new_run_id, validate_run_id
 from messages.records import EventRecord, StatusRecord, StepRecord
@@ -74,7 +73,6 @@ __all__ = [
     "Status",
     "StatusRecord",
     "StepRecord",
-    "Tick",
     "decode",
     "encode",
     "new_run_id",

@@ -22,18 +22,16 @@ __all__ = [
 
 
 class MessageType(IntEnum):
-    """Kind of a wire message (header byte 1)."""
+    """Kind of a wire message (header byte 1). Value 1 is retired (a message no longer sent)."""
 
-    TICK = 1
-    """supervisor → numerical: start step k."""
     NUMERICAL_OUTPUT = 2
-    """numerical → controller (and supervisor): y(k) and the irregularity."""
+    """numerical → controller (and supervisor): y(k), the irregularity and the force used."""
     CONTROLLER_OUTPUT = 3
-    """controller → rig (and supervisor): command, measured displacement, ATS coefficients."""
+    """controller → rig (and supervisor): the command and the ATS coefficients."""
     RIG_OUTPUT = 4
-    """rig → numerical and supervisor: the damper force F_ss(k); closes step k."""
+    """rig → numerical (the force of step k+1), controller and supervisor: F_ss(k), x_m(k)."""
     COMMAND = 5
-    """supervisor → all nodes: safe stop or shutdown, with a reason."""
+    """supervisor (or a node's watchdog) → all nodes: start, safe stop or shutdown."""
     EVENT = 6
     """any node → supervisor: a fault, an interlock or a warning, with a reason."""
     STATUS = 7
@@ -122,6 +120,8 @@ class CommandAction(IntEnum):
     """Actuator ramps to its neutral position, damper current to zero; then hold."""
     SHUTDOWN = 2
     """Leave the loop and exit (after a safe stop if one is under way)."""
+    START = 3
+    """Every node is up: the numerical node starts the run's clock (step 0 one period later)."""
 
 
 class NodeId(IntEnum):

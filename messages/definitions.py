@@ -5,11 +5,11 @@ fixed little-endian payload (:mod:`messages.wire`); each field's metadata gives 
 (``f64``, ``u32`` or ``u64``), its unit and a description, from which :mod:`messages.schema`
 builds the JSON Schemas. The step index ``k`` and the send time are in the header, not here.
 
-Per step ``k`` (DESIGN.md, "Real-time loop")::
+Per step ``k`` (DESIGN.md, "Real-time loop"), on the numerical node's clock::
 
-    supervisor --Tick(k)--> numerical --NumericalOutput(k)--> controller
-    controller --ControllerOutput(k)--> rig
-    rig --RigOutput(k)--> numerical (force for step k+1) and supervisor (closes step k)
+    numerical --NumericalOutput(k)--> controller --ControllerOutput(k)--> rig
+    rig --RigOutput(k)--> numerical (the force of step k+1), controller (its x_m(k))
+    every output --> supervisor (records and judges the step)
 
 Units are SI (m, s, N, A); times inside a process are ``time.monotonic_ns()``.
 """
@@ -31,7 +31,6 @@ __all__ = [
     "NumericalOutput",
     "RigOutput",
     "Status",
-    "Tick",
     "f64",
     "u32",
     "u64",
@@ -75,22 +74,13 @@ def _register(cls: _M) -> _M:
 
 @_register
 @dataclass(frozen=True, slots=True)
-class Tick(Message):
-    """supervisor → numerical: start step k (k is in the header).
-
-    ``f_ss`` is the force the numerical step integrates with, F_ss(k−1) as the supervisor
-    closed step k−1: the rig's force, or the last good one held after a miss (F_ss(−1) = 0).
-    """
-
-    TYPE: ClassVar[MessageType] = MessageType.TICK
-    t: float = f64("planned time of the end of step k, k·dt, from the start of the run", "s")
-    f_ss: float = f64("front secondary damper force to hold over step k, F_ss(k−1)", "N")
-
-
-@_register
-@dataclass(frozen=True, slots=True)
 class NumericalOutput(Message):
-    """numerical → controller and supervisor: y(k) of the numerical substructure."""
+    """numerical → controller and supervisor: y(k) of the numerical substructure.
+
+    The numerical node is the run's clock: step k starts at its slot k, integrating with the
+    force ``f_ss`` = F_ss(k−1) if RigOutput(k−1) reached it by its deadline, else the last good
+    force held (``held``). The timing fields make the deadline decision explicit on the wire.
+    """
 
     TYPE: ClassVar[MessageType] = MessageType.NUMERICAL_OUTPUT
     u_ss: float = f64("front secondary suspension relative displacement u_ss(k)", "m")
@@ -98,8 +88,13 @@ class NumericalOutput(Message):
     v_body: float = f64("car body vertical velocity at the front damper (skyhook v_c)", "m/s")
     v_bogie: float = f64("front bogie vertical velocity", "m/s")
     r: float = f64("track irregularity under the front wheelset at t_k, positive up", "m")
-    f_ss: float = f64("damper force the step was integrated with, F_ss(k−1)", "N")
+    f_ss: float = f64("damper force the step was integrated with: F_ss(k−1), or held", "N")
     compute_us: float = f64("time spent computing the step in the node", "us")
+    wake_late_us: float = f64("the node woke this long after slot k's planned start", "us")
+    f_latency_us: float = f64("slot k−1's start → RigOutput(k−1) arrival here; 0 if none", "us")
+    slot_ns: int = u64("planned start of slot k, time.monotonic_ns() of the node")
+    held: int = u32("1: RigOutput(k−1) missed its deadline, the last good force was held")
+    skipped: int = u32("clock slots passed without a step before this one (a late wake-up)")
 
 
 @_register
@@ -142,7 +137,7 @@ class RigOutput(Message):
 @_register
 @dataclass(frozen=True, slots=True)
 class Command(Message):
-    """supervisor → all nodes: safe stop or shut down, and why."""
+    """supervisor (or a node's watchdog) → all nodes: start, safe stop or shut down, and why."""
 
     TYPE: ClassVar[MessageType] = MessageType.COMMAND
     action: CommandAction = u32("what to do, messages.codes.CommandAction", CommandAction)

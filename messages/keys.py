@@ -3,10 +3,9 @@
 Every key of a run lives under ``rths/<run_id>/`` so two benches on one network never cross;
 a replay publishes under ``rths_replay/<run_id>/`` (:meth:`Keys.replay`)::
 
-    rths/<run_id>/tick                 Tick             supervisor → numerical
     rths/<run_id>/out/numerical        NumericalOutput  numerical → controller, supervisor
     rths/<run_id>/out/controller       ControllerOutput controller → rig, supervisor
-    rths/<run_id>/out/rig              RigOutput        rig → numerical, supervisor
+    rths/<run_id>/out/rig              RigOutput        rig → numerical, controller, supervisor
     rths/<run_id>/command              Command          supervisor → all (a node watchdog → all)
     rths/<run_id>/event/<node>         Event            node → supervisor
     rths/<run_id>/status/<node>        Status           node → supervisor
@@ -105,7 +104,6 @@ class Keys:
     run_id: str
     root: str = ROOT
     prefix: str = field(init=False)
-    tick: str = field(init=False)
     command: str = field(init=False)
     numerical_out: str = field(init=False)
     controller_out: str = field(init=False)
@@ -123,7 +121,6 @@ class Keys:
         p = f"{self.root}/{self.run_id}"
         for name, value in (
             ("prefix", p),
-            ("tick", f"{p}/tick"),
             ("command", f"{p}/command"),
             ("numerical_out", f"{p}/out/{NUMERICAL}"),
             ("controller_out", f"{p}/out/{CONTROLLER}"),
@@ -183,7 +180,6 @@ class Keys:
         """The message type carried on a key of this run (None for liveliness or other keys)."""
         key = str(key)
         fixed = {
-            self.tick: MessageType.TICK,
             self.command: MessageType.COMMAND,
             self.numerical_out: MessageType.NUMERICAL_OUTPUT,
             self.controller_out: MessageType.CONTROLLER_OUTPUT,

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import operator
+from collections.abc import Sequence
 from dataclasses import MISSING, dataclass, field, fields
 from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
 
@@ -88,11 +89,18 @@ class Record:
 class StepRecord(Record):
     """Everything about one step of the loop, as the supervisor closed it.
 
-    Hop latencies are differences of the senders' ``monotonic_ns`` send times (one host):
-    ``lat_numerical_us`` = NumericalOutput sent − Tick sent (transport + numerical compute),
-    ``lat_controller_us`` = ControllerOutput sent − NumericalOutput sent, ``lat_rig_us`` =
-    RigOutput sent − ControllerOutput sent, ``lat_return_us`` = RigOutput received by the
-    supervisor − RigOutput sent, and ``lat_step_us`` = RigOutput received − Tick sent.
+    Every output that reached the supervisor is here, on time or late: the verdict is
+    ``deadline_miss`` (F_ss(k) did not reach the numerical node by its deadline, so step k+1
+    integrated with the last good force, ``f_ss_applied``) and the arrival is in the
+    latencies; ``missing`` names the outputs that never came.
+
+    Latencies are differences of ``monotonic_ns`` times of one host: ``lat_numerical_us`` =
+    NumericalOutput sent − slot k's start (wake-up and compute), ``lat_controller_us`` =
+    ControllerOutput sent − NumericalOutput sent, ``lat_rig_us`` = RigOutput sent −
+    ControllerOutput sent, ``lat_return_us`` = RigOutput received by the supervisor − RigOutput
+    sent, ``lat_step_us`` = RigOutput received by the supervisor − slot k's start, and
+    ``force_latency_us`` = F_ss(k) received by the numerical node − slot k's start (what its
+    deadline is judged on).
     """
 
     TOPIC: ClassVar[str] = STEP_TOPIC
@@ -100,12 +108,14 @@ class StepRecord(Record):
 
     step: int = _f("step index k")
     t: float = _f("planned end time of step k, k·dt, from the start of the run", "s")
-    tick_ns: int = _f("supervisor time.monotonic_ns() when Tick(k) was sent", "ns")
-    deadline_miss: bool = _f("step k did not close within its deadline")
+    tick_ns: int = _f("planned start of step k: the numerical node's slot k (monotonic)", "ns")
+    deadline_miss: bool = _f("F_ss(k) did not reach the numerical node by its deadline")
     held: bool = _f("F_ss(k) did not arrive in time: the last good force is held for step k+1")
     consecutive_misses: int = _f("deadline misses in a row, this step included")
-    f_ss_applied: float = _f("force passed to the numerical step k+1 (F_ss(k), or held)", "N")
-    wake_late_us: float | None = _opt("supervisor wake-up lateness against the planned tick", "us")
+    f_ss_applied: float = _f("force the numerical step k+1 integrated with (F_ss(k), or held)", "N")
+    wake_late_us: float | None = _opt("the numerical node woke this late for slot k", "us")
+    skipped_slots: int | None = _opt("clock slots that passed without a step before step k")
+    missing: str | None = _opt("outputs of step k that never reached the supervisor (nodes)")
     # numerical substructure
     r: float | None = _opt("track irregularity under the front wheelset", "m")
     u_ss: float | None = _opt("front secondary suspension relative displacement", "m")
@@ -129,11 +139,12 @@ class StepRecord(Record):
     stroke_velocity: float | None = _opt("damper stroke velocity", "m/s")
     rig_flags: int | None = _opt("rig status bits, messages.codes.RigFlags")
     # timing
-    lat_numerical_us: float | None = _opt("hop: Tick sent → NumericalOutput sent", "us")
+    lat_numerical_us: float | None = _opt("slot k's start → NumericalOutput sent", "us")
     lat_controller_us: float | None = _opt("hop: NumericalOutput → ControllerOutput sent", "us")
     lat_rig_us: float | None = _opt("hop: ControllerOutput sent → RigOutput sent", "us")
     lat_return_us: float | None = _opt("hop: RigOutput sent → received by the supervisor", "us")
-    lat_step_us: float | None = _opt("whole step: Tick sent → RigOutput received", "us")
+    lat_step_us: float | None = _opt("whole step: slot k's start → RigOutput received", "us")
+    force_latency_us: float | None = _opt("slot k's start → F_ss(k) at the numerical node", "us")
     compute_numerical_us: float | None = _opt("numerical node compute time", "us")
     compute_controller_us: float | None = _opt("controller node compute time", "us")
     compute_rig_us: float | None = _opt("rig node compute time", "us")
@@ -242,33 +253,35 @@ def step_record(
     t: float,
     tick_ns: int,
     deadline_miss: bool,
-    held: bool,
     consecutive_misses: int,
     f_ss_applied: float,
     numerical: Sent | None,
     controller: Sent | None,
     rig: Sent | None,
     rig_received_ns: int | None,
-    wake_late_us: float | None = None,
+    force_latency_us: float | None = None,
+    missing: Sequence[str] = (),
 ) -> StepRecord:
     """The :class:`StepRecord` of step k from the node outputs that arrived for it.
 
-    Hop latencies are differences of the send times (``time.monotonic_ns()``, one host); a hop
-    whose two ends did not both arrive is left out, as are the signals of a message that did not
-    arrive. The measured x_m, v_m are the rig's (it is the actuator).
+    Latencies are differences of ``time.monotonic_ns()`` times (one host); one whose two ends
+    did not both arrive is left out, as are the signals of a message that did not arrive. The
+    measured x_m, v_m are the rig's (it is the actuator).
 
     Parameters
     ----------
     step, t, tick_ns
-        Step index, planned time (s) and the supervisor's send time of Tick(k) (ns).
-    deadline_miss, held, consecutive_misses, f_ss_applied
-        The supervisor's verdict on the step and the force (N) it passes to step k+1.
+        Step index, planned time (s) and the planned start of its slot (ns).
+    deadline_miss, consecutive_misses, f_ss_applied
+        The verdict on the step and the force (N) numerical step k+1 integrated with.
     numerical, controller, rig
         ``(send_ns, msg)`` of NumericalOutput(k), ControllerOutput(k), RigOutput(k), or None.
     rig_received_ns
         When the supervisor received RigOutput(k) (ns, ``time.monotonic_ns()``), or None.
-    wake_late_us
-        The supervisor's wake-up lateness against the planned tick (µs).
+    force_latency_us
+        Slot k's start → F_ss(k) at the numerical node (µs), as it reported, or None.
+    missing
+        Names of the nodes whose output of step k never came.
     """
     v: dict[str, Any] = {}
     n_ns = c_ns = r_ns = None
@@ -277,6 +290,7 @@ def step_record(
         v.update(
             r=m.r, u_ss=m.u_ss, a_body=m.a_body, v_body=m.v_body, v_bogie=m.v_bogie,
             lat_numerical_us=_us(n_ns, tick_ns), compute_numerical_us=m.compute_us,
+            wake_late_us=m.wake_late_us, skipped_slots=m.skipped,
         )  # fmt: skip
     if controller is not None:
         c_ns, m = controller
@@ -304,9 +318,10 @@ def step_record(
         t=t,
         tick_ns=tick_ns,
         deadline_miss=deadline_miss,
-        held=held,
+        held=deadline_miss,
         consecutive_misses=consecutive_misses,
         f_ss_applied=f_ss_applied,
-        wake_late_us=wake_late_us,
+        force_latency_us=force_latency_us,
+        missing=",".join(missing) or None,
         **v,
     )

@@ -83,7 +83,7 @@ class RthsConfig(Params):
 
     @property
     def deadline(self) -> float:
-        """Time from Tick(k) by which F_ss(k) must arrive (s); one period if not set."""
+        """Time from slot k's start by which F_ss(k) must arrive (s); one period if not set."""
         d = self.loop.deadline_s
         return self.tick_period if d is None else d
 

@@ -502,7 +502,7 @@ def _latency(fig: Any, lat: LatencyCounts, deadline: float | None, misses: int) 
     ax.set_yscale("log")
     ax.set_ylim(bottom=0.5, top=max(2.0, float(counts.max())) * 2.0)
     ax.set_xlim(0, edges[-1])
-    ax.set_xlabel("step latency: Tick sent → F_ss received (µs)")
+    ax.set_xlabel("step latency: slot start → F_ss received (µs)")
     ax.set_ylabel("steps")
     p50, p99 = lat.quantile(0.5), lat.quantile(0.99)
     text = f"{lat.count} steps, p50 ≈ {p50:.0f} µs, p99 ≈ {p99:.0f} µs, max {lat.max:.0f} µs"

@@ -390,7 +390,10 @@ class _ChainLoop:
         assert self.recorder is not None
         st = self.backend.state
         f, u, a, vb, vg, r, x_t, v_t, u_c, a0, a1, a2 = row[:12]
-        numerical = NumericalOutput(u, a, vb, vg, r, f, (n_ns - tick_ns) / 1e3)
+        late = 0.0 if wake_us is None else wake_us
+        numerical = NumericalOutput(
+            u, a, vb, vg, r, f, (n_ns - tick_ns) / 1e3, late, 0.0, tick_ns, 0, 0
+        )
         controller = ControllerOutput(x_t, v_t, u_c, a0, a1, a2, vb, vg, 0.0, int(seen))
         rig = None
         if st.fresh:
@@ -401,14 +404,14 @@ class _ChainLoop:
                 t=k * self.dt,
                 tick_ns=tick_ns,
                 deadline_miss=not st.fresh,
-                held=not st.fresh,
                 consecutive_misses=consecutive,
                 f_ss_applied=f_hold,
                 numerical=(n_ns, numerical),
                 controller=(c_ns, controller),
                 rig=None if rig is None else (r_ns, rig),
                 rig_received_ns=None if rig is None else r_ns,
-                wake_late_us=wake_us,
+                force_latency_us=None if rig is None else (r_ns - tick_ns) / 1e3,
+                missing=() if rig is not None else (RIG,),
             )
         )
 

@@ -99,9 +99,11 @@ class RunResult:
 
     @property
     def exit_code(self) -> int:
+        """The run's exit code; a log that could not be written is a fault (5)."""
         code = int(self.outcome.exit_code)
-        if code == 0 and self.recorder is not None and self.recorder.error:
-            return int(ExitCode.FAILURE)
+        failed = self.recorder is not None and self.recorder.error
+        if failed and code in (ExitCode.OK, ExitCode.DEGRADED):
+            return int(ExitCode.FAULT)
         return code
 
 
@@ -217,7 +219,7 @@ def run_loop(
             _kill_left(children)  # an exception before the reap: nothing left running
             if recorder is not None:
                 stats = recorder.finish(_result_meta(outcome, codes))
-    failed = {n for n, rc in codes.items() if rc != 0} if outcome.clean else set(children)
+    failed = {n for n, rc in codes.items() if rc != 0} if outcome.completed else set(children)
     tails = {n: children[n].tail() for n in failed}
     return RunResult(outcome, record_path, logs_dir, stats, codes, tails, cfg)
 

@@ -13,15 +13,24 @@ SAFE_STOPPING / STOPPED   ``on_safe_stop``     the rig is brought to its safe st
 FINALIZED                 ``on_shutdown``      —
 ========================  ===================  ==========================================
 
-``step`` returns :class:`ReturnType` OK, ERROR or DEACTIVATE with the output message; ERROR
-(or an exception) calls ``on_error``, reports a fault event and safe-stops the node. The runner
-measures each cycle (decode → step → encode → publish).
+A step returns :class:`~daemon.lifecycle.ReturnType` OK, ERROR or DEACTIVATE with the output
+message; ERROR (or an exception) calls ``on_error``, reports a fault event and safe-stops the
+node. The runner measures each cycle (decode → step → encode → publish).
 
-Transport: every input of a node arrives on one FIFO subscriber, read by a blocking ``recv()``
-in the main thread (the lowest-latency path). Commands from the supervisor, the supervisor's
-disappearance and signals are turned into a :class:`~messages.definitions.Command` that a
-helper thread publishes *session-locally* on the node's input key, so the blocked ``recv()``
-wakes up for them too.
+Two kinds of node:
+
+- *event-driven* (controller, rig): a step per input. Inputs arrive on one FIFO subscriber read
+  by a blocking ``recv()`` in the main thread (the lowest-latency path).
+- *clocked* (numerical, :attr:`LoopNode.CLOCKED`): the run's clock. After the supervisor's
+  START the node steps on an absolute grid (:class:`~daemon.loop.pacing.Pacer`); its input
+  (RigOutput(k−1), the force of step k) arrives on a callback that keeps the latest, with its
+  arrival time, and slot k takes it if it came by its deadline (:class:`ClockInput`).
+
+Commands reach a node only on the command key, decoded there: anything but a valid Command is
+counted and logged with its key. Commands, the supervisor's disappearance, a watchdog's expiry
+and signals are queued for the main thread; an event-driven node's blocked ``recv()`` is woken
+by a marker put session-locally on its input key, which carries this process's nonce as its
+attachment, so a message published there by anyone else is never taken for one.
 """
 
 from __future__ import annotations
@@ -31,17 +40,20 @@ import json
 import logging
 import os
 import queue
+import secrets
 import select
 import signal
 import threading
 import time
 import traceback
-from abc import ABC, abstractmethod
+from abc import ABC
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar
 
 from daemon.errors import ExitCode
 from daemon.lifecycle import ReturnType
+from daemon.loop.pacing import Pacer
 from daemon.loop.rt import apply_rt, freeze_gc, thaw_gc
 from daemon.transport.session import loop_publisher, open_session, set_runtime_env, zenoh_config
 from messages.codes import CommandAction, LifecycleState, MessageType, Reason, Severity
@@ -52,7 +64,7 @@ from messages.wire import Decoded, Decoder, DecodeStats, Encoder, Rejection
 if TYPE_CHECKING:
     from daemon.config.root import RthsConfig
 
-__all__ = ["LoopNode", "NodeRunner", "StepFaultError", "run_node"]
+__all__ = ["ClockInput", "LoopNode", "NodeRunner", "StepFaultError", "run_node"]
 
 
 class StepFaultError(Exception):
@@ -72,15 +84,35 @@ def check_finite(values: tuple[float, ...], what: str) -> None:
         raise StepFaultError(Reason.NON_FINITE, f"{what} computed a non-finite value ({bad})", 0.0)
 
 
+@dataclass(frozen=True, slots=True)
+class ClockInput:
+    """What a clocked node's slot k has: its input of step k−1, and the slot's timing."""
+
+    msg: Message | None
+    """The input of step k−1 if it arrived by its deadline, else None (k = 0: None)."""
+    latency_us: float
+    """Slot k−1's planned start → the input's arrival (µs); 0 when none came in time."""
+    late: bool
+    """The input of step k−1 missed its deadline (k ≥ 1)."""
+    slot_ns: int
+    """Planned start of slot k (ns, ``time.monotonic_ns``)."""
+    wake_late_us: float
+    """How late the node woke for the slot (µs)."""
+    skipped: int
+    """Slots passed without a step before this one (-)."""
+
+
 class LoopNode(ABC):
     """A node of the loop: its input, its numerics, its output, and its lifecycle.
 
-    Subclasses set :attr:`NAME` (``messages.keys`` name), :attr:`INPUT` (the accepted input
-    message class) and implement :meth:`step`.
+    Subclasses set :attr:`NAME` (``messages.keys`` name) and :attr:`INPUT` (the accepted input
+    message class), and implement :meth:`step` (event-driven) or :meth:`tick` (clocked).
     """
 
     NAME: ClassVar[str]
     INPUT: ClassVar[type[Message]]
+    CLOCKED: ClassVar[bool] = False
+    """True: the node is the run's clock (:meth:`tick` per slot); False: a step per input."""
     STOP_CLOCKED: ClassVar[bool] = False
     """True: during a safe stop the node steps on its own clock (the actuator's ramp)."""
 
@@ -88,19 +120,21 @@ class LoopNode(ABC):
         self.cfg = cfg
 
     # -- keys ----------------------------------------------------------------------------------
-    @abstractmethod
     def input_key(self, keys: Keys) -> str:
         """The key of the node's input messages."""
+        raise NotImplementedError
 
     def output_key(self, keys: Keys) -> str:
         """The key the node publishes its output on."""
         return keys.output(self.NAME)
 
-    def side_inputs(self, keys: Keys) -> list[tuple[str, Callable[[bytes], None]]]:
-        """Extra subscriptions ``(key, callback(payload bytes))``, called on Zenoh's thread.
+    def side_inputs(self, keys: Keys) -> list[tuple[str, type[Message], Callable[[Decoded], None]]]:
+        """Extra subscriptions ``(key, message class, callback(decoded))``.
 
-        A callback only stores what it got (no Zenoh calls, nothing slow); the next
-        :meth:`step` reads it. The controller uses one for the measured x_m of a hardware rig.
+        The runner decodes what arrives (a rejection is counted and logged with its key) and
+        calls the callback, on Zenoh's thread, with what passed: it only stores what it got (no
+        Zenoh calls, nothing slow); the next :meth:`step` reads it. The controller uses one for
+        the rig's measured x_m.
         """
         return []
 
@@ -111,19 +145,19 @@ class LoopNode(ABC):
     def on_activate(self) -> None:  # noqa: B027 - optional hook
         """Reset the state for step 0."""
 
-    @abstractmethod
     def step(self, k: int, msg: Message, t_in_ns: int) -> tuple[ReturnType, Message | None]:
-        """Step k from its input ``msg`` received at ``t_in_ns`` (monotonic ns)."""
+        """Event-driven nodes: step k from its input ``msg`` received at ``t_in_ns`` (ns)."""
+        raise NotImplementedError
+
+    def tick(self, k: int, clock: ClockInput) -> tuple[ReturnType, Message | None]:
+        """Clocked nodes: step k at its slot, with the input of step k−1 if it came in time."""
+        raise NotImplementedError
 
     def on_safe_stop(self, ramp_s: float) -> None:  # noqa: B027 - optional hook
         """Start bringing the rig to its safe state (actuator to neutral, current to zero)."""
 
     def safe_stop_tick(self, k: int) -> Message | None:
-        """Clocked nodes: one step of the safe stop, output for step ``k`` (or None)."""
-        return None
-
-    def safe_stop_input(self, k: int, msg: Message, t_in_ns: int) -> Message | None:
-        """An input that arrives during the safe stop; the output to publish (or None)."""
+        """Stop-clocked nodes: one step of the safe stop, output for step ``k`` (or None)."""
         return None
 
     def safe_stop_done(self) -> bool:
@@ -190,28 +224,39 @@ class NodeRunner:
         self.steps = 0
         self.expected = 0
         self.exit_code = ExitCode.OK
-        self._doorbell: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
+        self._commands: queue.SimpleQueue[Command] = queue.SimpleQueue()
+        self._wake: queue.SimpleQueue[bool | None] = queue.SimpleQueue()
+        self._nonce = secrets.token_bytes(16)
         self._supervisor_seen = threading.Event()
         self._supervisor_gone = threading.Event()
+        self._started = threading.Event()
         self._signals = 0
         self._exit_after_stop = False
         self._stop_reason = Reason.NONE
         self._cycle_max_ns = 0
         self._reject_logged: dict[str, float] = {}
-        self._last_rejected = 0
         self._period_ns = round(cfg.tick_period * 1e9)
+        self._deadline_ns = round(cfg.deadline * 1e9)
         self._hang_ns = cfg.loop.hang_limit * self._period_ns
         self._last_input_ns = 0
+        self._supervisor_beat_ns = 0
+        self._latest: tuple[int, Message, int] | None = None
+        """A clocked node's newest input: (step, message, arrival ns)."""
         self._hung = False
+        self._sub: Any = None
         self._done = threading.Event()
         self._status_ns = round(cfg.loop.status_interval_s * 1e9)
         self._next_status = 0
         self.rt_report: list[dict[str, object]] = []
 
     # -- helpers -------------------------------------------------------------------------------
-    def _command_bytes(self, action: CommandAction, reason: Reason) -> bytes:
-        cmd = Command(action, reason, self.cfg.loop.safe_stop_ramp_s)
-        return self.encoder.encode(cmd, self.expected)
+    def _command(self, action: CommandAction, reason: Reason) -> Command:
+        return Command(action, reason, self.cfg.loop.safe_stop_ramp_s)
+
+    def _queue(self, cmd: Command) -> None:
+        """Hand a command to the main thread, and wake it."""
+        self._commands.put(cmd)
+        self._wake.put(True)
 
     def _publish_status(self) -> None:
         st = Status(
@@ -229,29 +274,77 @@ class NodeRunner:
         ev = Event(self.node_id, severity, reason, float(value))
         self._event_pub.put(self.encoder.encode(ev, self.steps))
 
-    def _rejected(self, rej: Rejection) -> None:
+    def _rejected(self, rej: Rejection, key: str) -> None:
         """Log a rejected input: the first of each reason, then at most one line a second."""
         name = rej.reason.name
         now = time.monotonic()
         if now - self._reject_logged.get(name, -10.0) >= 1.0:
             self._reject_logged[name] = now
             self.log.warning(
-                "rejected input: %s (%d rejected so far: %s)",
+                "rejected input: %s, on %s (%d rejected so far: %s)",
                 rej,
+                key,
                 self.stats.rejected(),
                 self.stats.by_reason(),
             )
 
-    # -- threads -------------------------------------------------------------------------------
+    # -- callbacks and threads -----------------------------------------------------------------
+    def _on_command(self, sample: Any) -> None:
+        """Zenoh's thread: a Command on the command key (anything else is counted, logged)."""
+        res = self.cmd_decoder.decode(sample.payload.to_bytes())
+        if isinstance(res, Rejection):
+            self._rejected(res, str(sample.key_expr))
+            return
+        self._queue(res.msg)  # type: ignore[arg-type]
+
+    def _side_input(
+        self, key: str, cls: type[Message], callback: Callable[[Decoded], None]
+    ) -> Callable[[Any], None]:
+        """A side subscription's callback: decode (rejections counted, logged), then hand on."""
+        dec = Decoder(self.run_id, (cls,), self.stats).decode
+
+        def on_sample(sample: Any) -> None:
+            res = dec(sample.payload.to_bytes())
+            if isinstance(res, Rejection):
+                self._rejected(res, key)
+            else:
+                callback(res)
+
+        return on_sample
+
+    def _on_supervisor_status(self, sample: Any) -> None:
+        self._supervisor_beat_ns = time.monotonic_ns()
+
+    def _on_clocked_input(self, sample: Any) -> None:
+        """Zenoh's thread (clocked nodes): keep the newest input with its arrival time."""
+        if self.state is not LifecycleState.ACTIVE:
+            return  # before the start or in a safe stop: no step takes an input
+        t = time.monotonic_ns()
+        k = self.expected
+        res = self.in_decoder.decode(sample.payload.to_bytes(), k - 1, k)
+        if isinstance(res, Rejection):
+            self._rejected(res, str(sample.key_expr))
+            return
+        self._last_input_ns = t
+        latest = self._latest
+        if latest is None or res.header.step > latest[0]:
+            self._latest = (res.header.step, res.msg, t)
+
     def _waker(self, session: Any, key: str) -> None:
+        """Wake an event-driven node's blocked ``recv()`` with a marker carrying the nonce."""
         import zenoh
 
+        marker = self.encoder.encode(self._command(CommandAction.SAFE_STOP, Reason.NONE), 0)
         while True:
-            data = self._doorbell.get()
-            if data is None:
+            if self._wake.get() is None:
                 return
             try:
-                session.put(key, data, allowed_destination=zenoh.Locality.SESSION_LOCAL)
+                session.put(
+                    key,
+                    marker,
+                    attachment=self._nonce,
+                    allowed_destination=zenoh.Locality.SESSION_LOCAL,
+                )
             except Exception:  # the session is closing
                 return
 
@@ -264,50 +357,64 @@ class NodeRunner:
             self._supervisor_seen.set()
         elif self._supervisor_seen.is_set() and not self._supervisor_gone.is_set():
             self._supervisor_gone.set()
-            self._doorbell.put(self._command_bytes(CommandAction.SAFE_STOP, Reason.NODE_VANISHED))
+            self._queue(self._command(CommandAction.SAFE_STOP, Reason.NODE_VANISHED))
+
+    def _watched(self) -> list[tuple[str, Callable[[], int]]]:
+        """What the watchdog watches: the input, and for the clock the supervisor's beat."""
+        out: list[tuple[str, Callable[[], int]]] = [("input", lambda: self._last_input_ns)]
+        if self.node.CLOCKED:
+            out.append(("supervisor", lambda: self._supervisor_beat_ns))
+        return out
 
     def _watchdog(self) -> None:
-        """Safe-stop the rig if the input stops for ``loop.hang_steps`` steps mid-run.
+        """Safe-stop the rig if a watched source falls silent for ``loop.hang_steps`` steps.
 
-        Armed by the first input. It sleeps until the current input would be that old, so it
-        wakes about once per limit; if it wakes much later than that, this process itself was
-        stalled (a VM pause), and it looks again two periods later, once the inputs queued
-        meanwhile are read. On expiry it commands a safe stop of every node (the supervisor may
-        be the one hung, so it would not) and reports a WARNING event: naming the hung process
-        is the supervisor's job, which sees every output.
+        Armed by the source's first message. It sleeps until the oldest source would be that
+        old, so it wakes about once per limit; if it wakes much later than that, this process
+        itself was stalled (a VM pause), and it looks again two periods later, once the
+        messages queued meanwhile are read. On expiry it commands a safe stop of every node
+        (the supervisor may be the one hung, so it would not) and reports a WARNING event:
+        naming the hung process is the supervisor's job, which sees every output.
         """
         mono = time.monotonic_ns
         grace_ns = 2 * self._period_ns
+        sources = self._watched()
         due = 0
         while not self._done.is_set():
-            last = self._last_input_ns
-            if last == 0 or self.state is not LifecycleState.ACTIVE:
+            lasts = [(name, get()) for name, get in sources]
+            armed = [(name, t) for name, t in lasts if t]
+            if not armed or self.state is not LifecycleState.ACTIVE:
                 self._done.wait(max(self._hang_ns, self._period_ns) * 1e-9)
                 continue
+            name, last = min(armed, key=lambda a: a[1])
             now = mono()
             if now < last + self._hang_ns:
                 due = last + self._hang_ns
                 self._done.wait((due - now) * 1e-9)
                 continue
-            if self._last_input_ns != last or self.state is not LifecycleState.ACTIVE:
-                continue
             if due and now - due > grace_ns:
                 # this thread woke far too late: the whole process (or machine) was stalled,
-                # and inputs queued meanwhile are still being read; look again shortly
+                # and messages queued meanwhile are still being read; look again shortly
                 due = 0
                 self._done.wait(grace_ns * 1e-9)
                 continue
+            if dict(sources)[name]() != last or self.state is not LifecycleState.ACTIVE:
+                continue
             silent_ms = (now - last) / 1e6
             self._hung = True
+            what = "the supervisor" if name == "supervisor" else "the upstream process"
             self.log.error(
-                "no input for %.0f ms (loop.hang_steps %d): the upstream process or the "
-                "supervisor hangs; safe stop of the rig",
+                "no %s for %.0f ms (loop.hang_steps %d): %s or the supervisor hangs; "
+                "safe stop of the rig",
+                name,
                 silent_ms,
                 self.cfg.loop.hang_limit,
+                what,
             )
             try:
                 self._event(Severity.WARNING, Reason.NODE_HUNG, silent_ms)
-                self._cmd_pub.put(self._command_bytes(CommandAction.SAFE_STOP, Reason.NODE_HUNG))
+                cmd = self._command(CommandAction.SAFE_STOP, Reason.NODE_HUNG)
+                self._cmd_pub.put(self.encoder.encode(cmd, self.expected))
             except Exception:  # the session is closing
                 pass
             return
@@ -325,7 +432,7 @@ class NodeRunner:
                     os._exit(int(ExitCode.INTERRUPTED))  # second signal: leave at once
                 reason = Reason.USER_INTERRUPT if b == signal.SIGINT else Reason.TERMINATED
                 self._exit_after_stop = True
-                self._doorbell.put(self._command_bytes(CommandAction.SHUTDOWN, reason))
+                self._queue(self._command(CommandAction.SHUTDOWN, reason))
 
     def _install_signals(self) -> None:
         if threading.current_thread() is not threading.main_thread():
@@ -362,34 +469,52 @@ class NodeRunner:
                 node.on_shutdown()
                 thaw_gc()
 
-    def _serve(self, session: Any) -> int:
-        node, cfg, keys = self.node, self.cfg, self.keys
+    def _declare(self, session: Any) -> Any:
+        """Subscriptions and publishers of the run; the input FIFO (event-driven nodes)."""
+        node, keys = self.node, self.keys
         in_key = node.input_key(keys)
-        sub = session.declare_subscriber(in_key)
-        for side_key, callback in node.side_inputs(keys):
-            session.declare_subscriber(side_key, lambda s, _cb=callback: _cb(s.payload.to_bytes()))
-        session.declare_subscriber(keys.command, lambda s: self._doorbell.put(s.payload.to_bytes()))
-        alive = session.liveliness()
-        alive.declare_subscriber(keys.alive(SUPERVISOR), self._on_alive, history=True)
-        out_pub = loop_publisher(session, node.output_key(keys), cfg.zenoh)
+        sub = None
+        if node.CLOCKED:
+            session.declare_subscriber(in_key, self._on_clocked_input)
+            session.declare_subscriber(keys.status(SUPERVISOR), self._on_supervisor_status)
+        else:
+            sub = session.declare_subscriber(in_key)
+            threading.Thread(target=self._waker, args=(session, in_key), daemon=True).start()
+        for side_key, cls, callback in node.side_inputs(keys):
+            session.declare_subscriber(side_key, self._side_input(side_key, cls, callback))
+        session.declare_subscriber(keys.command, self._on_command)
+        session.liveliness().declare_subscriber(
+            keys.alive(SUPERVISOR), self._on_alive, history=True
+        )
+        self._out_pub = loop_publisher(session, node.output_key(keys), self.cfg.zenoh)
         self._status_pub = session.declare_publisher(keys.status(node.NAME))
         self._event_pub = session.declare_publisher(keys.event(node.NAME))
         self._cmd_pub = session.declare_publisher(keys.command)  # the watchdog's safe stop
-        threading.Thread(target=self._waker, args=(session, in_key), daemon=True).start()
-        self._out_pub = out_pub
-        # come up: downstream subscriber present, supervisor seen
+        return sub
+
+    def _come_up(self) -> int | None:
+        """Wait for a downstream subscriber and the supervisor; None, or the exit code."""
+        cfg = self.cfg
         deadline = time.monotonic() + cfg.loop.startup_timeout_s
-        while not (out_pub.matching_status.matching and self._supervisor_seen.is_set()):
+        while not (self._out_pub.matching_status.matching and self._supervisor_seen.is_set()):
             if self._signals:
                 self.log.info("startup: stopped by a signal before the run began")
-                self._doorbell.put(None)
                 return int(ExitCode.INTERRUPTED)
             if time.monotonic() > deadline:
                 what = "supervisor" if not self._supervisor_seen.is_set() else "downstream node"
                 self.log.error("startup: no %s within %.0f s", what, cfg.loop.startup_timeout_s)
-                self._doorbell.put(None)
                 return int(ExitCode.STARTUP_FAILURE)
             time.sleep(0.01)
+        return None
+
+    def _serve(self, session: Any) -> int:
+        node, cfg, keys = self.node, self.cfg, self.keys
+        sub = self._declare(session)
+        self._sub = sub
+        failed = self._come_up()
+        if failed is not None:
+            self._wake.put(None)
+            return failed
         self.rt_report = [s.as_dict() for s in apply_rt(cfg.rt, node.NAME)]
         for s in self.rt_report:
             done = "applied" if s["applied"] else "NOT applied"
@@ -411,10 +536,13 @@ class NodeRunner:
         token = session.liveliness().declare_token(keys.alive(node.NAME))
         self.state = LifecycleState.INACTIVE
         self._publish_status()
-        self.log.info("up: %s → %s", in_key, node.output_key(keys))
+        self.log.info("up: %s → %s", node.input_key(keys), node.output_key(keys))
         threading.Thread(target=self._watchdog, daemon=True).start()
         try:
-            self._loop(sub)
+            if node.CLOCKED:
+                self._clocked_loop()
+            else:
+                self._loop(sub)
         except _ExitLoopError:
             pass
         finally:
@@ -425,65 +553,133 @@ class NodeRunner:
             with contextlib.suppress(Exception):  # the session may be closing
                 self._publish_status()
             token.undeclare()
-            self._doorbell.put(None)
+            self._wake.put(None)
         return int(self.exit_code)
 
+    def _drain_commands(self) -> None:
+        """Act on the queued commands (a safe stop raises out of the loop when done)."""
+        while True:
+            try:
+                cmd = self._commands.get_nowait()
+            except queue.Empty:
+                return
+            self._on_command_msg(cmd)
+
     def _loop(self, sub: Any) -> None:
+        """Event-driven: a step per input, in order of step index."""
         node = self.node
         enc = self.encoder.encode
         pub = self._out_pub.put
         dec = self.in_decoder.decode
         mono = time.monotonic_ns
         command = int(MessageType.COMMAND)
+        nonce = self._nonce
+        in_key = node.input_key(self.keys)
         self.state = LifecycleState.ACTIVE
         while True:
             sample = sub.recv()
             t_in = mono()
             data = sample.payload.to_bytes()
             if len(data) > 1 and data[1] == command:
-                res = self.cmd_decoder.decode(data)
-                if isinstance(res, Rejection):
-                    self._rejected(res)
+                att = sample.attachment
+                if att is not None and att.to_bytes() == nonce:  # this process's wake-up
+                    self._drain_commands()
                     continue
-                self._command(res.msg, sub)  # type: ignore[arg-type]
-                continue
+                # anything else is decoded as an input: a command is taken from the command
+                # key only, so this one is rejected (UNEXPECTED_TYPE) and counted
             k = self.expected
             res = dec(data, k, k)
             if isinstance(res, Rejection):
-                self._rejected(res)
+                self._rejected(res, in_key)
                 continue
             self._last_input_ns = t_in
             try:
                 rc, out = node.step(k, res.msg, t_in)
             except StepFaultError as exc:
-                self._fault(exc.reason, str(exc), exc.value, sub)
+                self._fault(exc.reason, str(exc), exc.value)
                 continue
             except Exception as exc:
-                self._fault(Reason.INTERNAL_ERROR, f"{type(exc).__name__}: {exc}", 0.0, sub, exc)
+                self._fault(Reason.INTERNAL_ERROR, f"{type(exc).__name__}: {exc}", 0.0, exc)
                 continue
             if out is not None:
                 pub(enc(out, k))
-            self.expected = k + 1
-            self.steps += 1
-            t_out = mono()
-            if t_out - t_in > self._cycle_max_ns:
-                self._cycle_max_ns = t_out - t_in
-            if rc is ReturnType.ERROR:
-                self._fault(Reason.NODE_FAULT, "step returned ERROR", 0.0, sub)
-            elif rc is ReturnType.DEACTIVATE:
-                self.log.info("step %d: the node deactivates itself", k)
-                self._event(Severity.INFO, Reason.COMPLETED)
-                self._safe_stop(sub, Reason.COMPLETED)
-            if t_out >= self._next_status:
-                self._publish_status()
+            self._after_step(k, rc, t_in)
+
+    def _after_step(self, k: int, rc: ReturnType, t_in: int) -> None:
+        self.expected = k + 1
+        self.steps += 1
+        t_out = time.monotonic_ns()
+        if t_out - t_in > self._cycle_max_ns:
+            self._cycle_max_ns = t_out - t_in
+        if rc is ReturnType.ERROR:
+            self._fault(Reason.NODE_FAULT, "step returned ERROR", 0.0)
+        elif rc is ReturnType.DEACTIVATE:
+            self.log.info("step %d: the node deactivates itself", k)
+            self._event(Severity.INFO, Reason.COMPLETED)
+            self._safe_stop(Reason.COMPLETED)
+        if t_out >= self._next_status:
+            self._publish_status()
+
+    def _clocked_loop(self) -> None:
+        """Clocked: wait for START, then step k at slot k with the input of step k−1."""
+        node = self.node
+        enc = self.encoder.encode
+        pub = self._out_pub.put
+        while not self._started.is_set():  # commands until START (or a stop)
+            try:
+                cmd = self._commands.get(timeout=0.05)
+            except queue.Empty:
+                continue
+            self._on_command_msg(cmd)
+        self.state = LifecycleState.ACTIVE
+        self._publish_status()
+        self._supervisor_beat_ns = time.monotonic_ns()
+        pacer = Pacer(self._period_ns, round(self.cfg.loop.spin_us * 1e3))
+        pacer.start()
+        deadline_ns = self._deadline_ns
+        prev_slot = 0
+        while True:
+            slot = pacer.wait()
+            self._drain_commands()
+            k = self.expected
+            latest = self._latest
+            msg, latency, late = None, 0.0, k > 0
+            if k > 0 and latest is not None and latest[0] == k - 1:
+                arrived = latest[2] - prev_slot
+                if arrived <= deadline_ns:
+                    msg, latency, late = latest[1], arrived / 1e3, False
+            clock = ClockInput(
+                msg, latency, late, slot.planned_ns, slot.late_ns / 1e3, slot.skipped
+            )
+            prev_slot = slot.planned_ns
+            try:
+                rc, out = node.tick(k, clock)
+            except StepFaultError as exc:
+                self._fault(exc.reason, str(exc), exc.value)
+                continue
+            except Exception as exc:
+                self._fault(Reason.INTERNAL_ERROR, f"{type(exc).__name__}: {exc}", 0.0, exc)
+                continue
+            if out is not None:
+                pub(enc(out, k))
+            self._after_step(k, rc, slot.woke_ns)
+
+    def _on_command_msg(self, cmd: Command) -> None:
+        self.log.info("command %s (%s)", cmd.action.name, cmd.reason.name)
+        if cmd.action is CommandAction.START:
+            self._started.set()
+            return
+        if cmd.action is CommandAction.SHUTDOWN:
+            self._exit_after_stop = True
+        if self.exit_code == ExitCode.OK:
+            if self._signals:  # this process was signalled (not a command relayed to it)
+                self.exit_code = ExitCode.INTERRUPTED
+            elif self._supervisor_gone.is_set() or self._hung:
+                self.exit_code = ExitCode.FAULT
+        self._safe_stop(cmd.reason, cmd.ramp_s)
 
     def _fault(
-        self,
-        reason: Reason,
-        message: str,
-        value: float,
-        sub: Any,
-        exc: BaseException | None = None,
+        self, reason: Reason, message: str, value: float, exc: BaseException | None = None
     ) -> None:
         self.log.error("step %d: fault %s: %s", self.expected, reason.name, message)
         if exc is not None:
@@ -495,20 +691,9 @@ class NodeRunner:
         self.exit_code = ExitCode.FAULT
         self.state = LifecycleState.FAULT
         self._event(Severity.FAULT, reason, value)
-        self._safe_stop(sub, reason)
+        self._safe_stop(reason)
 
-    def _command(self, cmd: Command, sub: Any) -> None:
-        self.log.info("command %s (%s)", cmd.action.name, cmd.reason.name)
-        if cmd.action is CommandAction.SHUTDOWN:
-            self._exit_after_stop = True
-        if self.exit_code == ExitCode.OK:
-            if self._signals:  # this process was signalled (not a command relayed to it)
-                self.exit_code = ExitCode.INTERRUPTED
-            elif self._supervisor_gone.is_set() or self._hung:
-                self.exit_code = ExitCode.FAULT
-        self._safe_stop(sub, cmd.reason, cmd.ramp_s)
-
-    def _safe_stop(self, sub: Any, reason: Reason, ramp_s: float | None = None) -> None:
+    def _safe_stop(self, reason: Reason, ramp_s: float | None = None) -> None:
         """Bring the rig to its safe state, wait for a shutdown, then raise `_ExitLoopError`."""
         node = self.node
         ramp = self.cfg.loop.safe_stop_ramp_s if ramp_s is None or ramp_s <= 0 else ramp_s
@@ -520,7 +705,6 @@ class NodeRunner:
         enc = self.encoder.encode
         pub = self._out_pub.put
         mono = time.monotonic_ns
-        command = int(MessageType.COMMAND)
         k_out = self.expected
         next_t = mono()
         stopped = False
@@ -536,28 +720,16 @@ class NodeRunner:
                 next_t += self._period_ns
             else:
                 time.sleep(0.002)
+            sub = self._sub
+            while sub is not None and sub.try_recv() is not None:
+                pass  # the inputs of a stopped loop are dropped
             while True:
-                sample = sub.try_recv()
-                if sample is None:
+                try:
+                    cmd = self._commands.get_nowait()
+                except queue.Empty:
                     break
-                data = sample.payload.to_bytes()
-                if len(data) > 1 and data[1] == command:
-                    res = self.cmd_decoder.decode(data)
-                    if isinstance(res, Decoded):
-                        if res.msg.action is CommandAction.SHUTDOWN:  # type: ignore[attr-defined]
-                            self._exit_after_stop = True
-                    else:
-                        self._rejected(res)
-                    continue
-                res = self.in_decoder.decode(data, self.expected, self.expected)
-                if isinstance(res, Rejection):
-                    if res.reason.name not in ("PAST_STEP", "FUTURE_STEP"):
-                        self._rejected(res)
-                    continue
-                out = node.safe_stop_input(self.expected, res.msg, mono())
-                if out is not None:
-                    pub(enc(out, self.expected))
-                self.expected += 1
+                if cmd.action is CommandAction.SHUTDOWN:
+                    self._exit_after_stop = True
             if not stopped and node.safe_stop_done():
                 stopped = True
                 if self.state is not LifecycleState.FAULT:

@@ -38,10 +38,10 @@ def summary(res: RunResult) -> dict[str, Any]:
     if o.ats is not None:
         a0, a1, a2 = o.ats
         ats = {"a0": a0, "a1_s": a1, "a2_s2": a2, "amplitude": 1.0 / a0, "delay_s": a1 / a0}
-    ticked = max(o.steps_ticked, 1)
     return {
         "run_id": o.run_id,
         "clean": o.clean,
+        "verdict": _verdict(res),
         "exit_code": res.exit_code,
         "reason": o.reason.name,
         "message": o.message,
@@ -56,9 +56,11 @@ def summary(res: RunResult) -> dict[str, Any]:
             "on_time": o.steps_on_time,
             "misses": o.misses,
             "skipped_slots": o.skipped_slots,
-            "miss_ratio": o.misses / (ticked + o.skipped_slots),
+            "miss_ratio": o.miss_ratio,
+            "miss_budget": o.miss_budget,
             "max_consecutive_misses": o.max_consecutive_misses,
             "late_arrivals": o.late_arrivals,
+            "missing_outputs": o.missing_outputs,
         },
         "latency_us": percentiles(o.latency_us),
         "wake_late_us": percentiles(o.wake_late_us),
@@ -75,14 +77,23 @@ def summary(res: RunResult) -> dict[str, Any]:
     }
 
 
+def _verdict(res: RunResult) -> str:
+    """``clean``, ``degraded`` (completed beyond the miss budget) or the reason it ended."""
+    o = res.outcome
+    if not o.completed:
+        return o.reason.name
+    return "clean" if res.exit_code == 0 else "degraded"
+
+
 def _us(v: float | None) -> str:
     return "—" if v is None else f"{v:,.0f} µs"
 
 
 def summary_table(s: dict[str, Any]) -> Table:
     """The rich table of :func:`summary`."""
-    ok = s["clean"]
-    title = f"rths run {s['run_id']}: " + ("[green]clean[/]" if ok else f"[red]{s['reason']}[/]")
+    v = s["verdict"]
+    color = {"clean": "green", "degraded": "yellow"}.get(v, "red")
+    title = f"rths run {s['run_id']}: [{color}]{v}[/]"
     t = Table(title=title, show_header=False, title_justify="left")
     t.add_column("what", style="bold")
     t.add_column("value")
@@ -95,8 +106,8 @@ def summary_table(s: dict[str, Any]) -> Table:
     )
     t.add_row(
         "misses",
-        f"{st['misses']:,} ({st['miss_ratio']:.2%}; {st['skipped_slots']} skipped slot(s), "
-        f"longest run {st['max_consecutive_misses']})",
+        f"{st['misses']:,} + {st['skipped_slots']} skipped slot(s) = {st['miss_ratio']:.3%} "
+        f"(budget {st['miss_budget']:.3%}); longest run {st['max_consecutive_misses']}",
     )
     lat = s["latency_us"]
     t.add_row(
@@ -105,7 +116,7 @@ def summary_table(s: dict[str, Any]) -> Table:
         f"max {_us(lat['max'])}  (n = {lat['n']:,})",
     )
     wl = s["wake_late_us"]
-    t.add_row("tick lateness", f"p50 {_us(wl['p50'])}  p99 {_us(wl['p99'])}  max {_us(wl['max'])}")
+    t.add_row("clock lateness", f"p50 {_us(wl['p50'])}  p99 {_us(wl['p99'])}  max {_us(wl['max'])}")
     pk = s["peaks"]
     if pk:
         t.add_row(
@@ -130,7 +141,13 @@ def summary_table(s: dict[str, Any]) -> Table:
     if s["rejected"]:
         t.add_row(
             "rejected inputs",
-            ", ".join(f"{n} {r['rejected']}" for n, r in s["rejected"].items()),
+            ", ".join(f"{n} rejected {r['rejected']}" for n, r in s["rejected"].items()),
+        )
+    if st["late_arrivals"] or st["missing_outputs"]:
+        t.add_row(
+            "outputs",
+            f"{st['missing_outputs']} never came, {st['late_arrivals']} came after their step "
+            "was recorded",
         )
     t.add_row("log", s["log"] or "(not recorded)")
     t.add_row("node logs", s["logs_dir"])

@@ -38,14 +38,17 @@ LoopNodeName = Literal[LOOP_NODES]  # type: ignore[valid-type]
 class LoopConfig(Params):
     """The supervisor's clock and deadline policy (DESIGN.md, "Real-time loop").
 
-    A step k is *missed* when the rig's force F_ss(k) has not reached the supervisor within
-    ``deadline_s`` of Tick(k); the supervisor then holds the last good force for step k+1. A
-    tick slot the supervisor itself could not serve in time (it woke more than a period late)
-    is skipped and counted as a miss as well. The run is aborted, with a safe stop, after
-    ``abort_consecutive`` misses in a row or when more than ``abort_ratio`` of the steps of
-    the last ``ratio_window_s`` missed. A process that goes silent for ``hang_steps`` steps
-    (a hang: its liveliness token stays) is a fault, named, with a safe stop
-    (:attr:`hang_limit`).
+    The numerical node is the clock: slot k starts step k. A step k is *missed* when the rig's
+    force F_ss(k) has not reached the numerical node within ``deadline_s`` of slot k's start;
+    step k+1 then integrates with the last good force. A slot the clock could not serve (it
+    woke more than a period late) is *skipped*. Both count against the miss budget and the
+    policy. The run is aborted, with a safe stop, after ``abort_consecutive`` misses in a row
+    or when more than ``abort_ratio`` of the steps of the last ``ratio_window_s`` missed; a run
+    that completes with more than ``miss_budget`` of its steps missed is *degraded* (its own
+    exit code). A process that goes silent for ``hang_steps`` steps (a hang: its liveliness
+    token stays) is a fault, named, with a safe stop (:attr:`hang_limit`). The defaults are a
+    lab's (DESIGN.md, "The deadline policy"): 50 ms without a fresh force, or 5 % of a second's
+    steps missed, stop the test; a hang is caught within 50 ms.
     """
 
     rate_hz: Positive | None = Field(
@@ -57,23 +60,26 @@ class LoopConfig(Params):
         ),
     )
     deadline_s: Positive | None = Field(
-        None, description="time from Tick(k) by which F_ss(k) must arrive (s); None: one period"
+        None,
+        description="time from slot k's start by which F_ss(k) must reach the numerical node "
+        "(s); None: one period",
     )
     duration_s: Positive = Field(10.0, description="length of a run (s of simulated time)")
     spin_us: NonNegative = Field(
         300.0,
         le=5_000.0,
-        description="sleep until this long before a tick, then spin on the clock (µs)",
+        description="the clock sleeps until this long before a slot, then spins (µs)",
     )
     abort_consecutive: Annotated[int, Field(ge=1)] = Field(
-        250,
-        description=(
-            "abort after this many deadline misses in a row (-); the default suits a virtual "
-            "test on a shared machine, a real rig wants far fewer (deploy/bench.toml: 25)"
-        ),
+        25, description="abort after this many deadline misses in a row (-): 50 ms at 500 Hz"
     )
     abort_ratio: Annotated[float, Field(gt=0, le=1)] = Field(
-        0.5, description="abort when the miss ratio over the window exceeds this (-)"
+        0.05, description="abort when the miss ratio over the window exceeds this (-)"
+    )
+    miss_budget: Annotated[float, Field(ge=0, le=1)] = Field(
+        0.001,
+        description="a completed run with more (misses + skipped slots) / steps than this is "
+        "degraded, exit 7 (-)",
     )
     hang_steps: Annotated[int, Field(ge=2)] | None = Field(
         None,
@@ -84,7 +90,7 @@ class LoopConfig(Params):
         ),
     )
     ratio_window_s: Positive = Field(
-        5.0, description="window of the miss ratio (s of steps); checked once the window is full"
+        1.0, description="window of the miss ratio (s of steps); checked once the window is full"
     )
     safe_stop_ramp_s: Positive = Field(
         0.5, le=60.0, description="safe stop: actuator ramp to neutral, current to zero (s)"

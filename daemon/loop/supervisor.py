@@ -1,22 +1,26 @@
-"""The supervisor: the run's clock, its deadline policy, its safe stop, and its log.
+"""The supervisor: it starts the run's clock, judges and records every step, and stops the rig.
 
-Per slot of the pacing grid (:class:`~daemon.loop.pacing.Pacer`) the supervisor closes the step
-ticked in the previous slot, then ticks the next one:
+The supervisor is off the loop's critical path: the numerical node is the clock (its slot k
+starts step k, with the force of step k−1 if it came by its deadline, else the last good one),
+and every node's output reaches the supervisor on the side. The supervisor
 
-1. close step k−1: it is on time if RigOutput(k−1) reached the supervisor within the deadline
-   of Tick(k−1); otherwise it is a miss and the last good force is held
-   (:class:`~daemon.loop.policy.ForceHold`); the verdict goes to the
-   :class:`~daemon.loop.policy.MissPolicy` and a :class:`~messages.records.StepRecord` to the
-   recorder's queue (never waiting on it);
-2. check faults: a node's liveliness token gone, a node hung (no output at all for
-   ``loop.hang_steps`` steps while its token stays: the first such node of the chain is named),
-   a fault event from a node, a policy abort, a stop request (Ctrl-C, SIGTERM);
-3. send Tick(k) carrying the force F_ss(k−1) the numerical step must use.
+1. waits for the three nodes, then commands START;
+2. closes each step k once its outputs are in — NumericalOutput(k), ControllerOutput(k),
+   RigOutput(k), and NumericalOutput(k+1), which says whether step k's force made its deadline
+   — or once ``loop.hang_steps`` periods have passed (what never came is named in the record);
+   every output that came, on time or late, is in the step's
+   :class:`~messages.records.StepRecord`;
+3. enforces the deadline policy on the verdicts (:class:`~daemon.loop.policy.MissPolicy`:
+   misses in a row, or a ratio over a window), and watches for faults: a node's liveliness token
+   gone, a node hung (its outputs stopped while its token stayed: the first silent node of the
+   chain is named), a fault event, a failed recorder, a stop request (Ctrl-C, SIGTERM);
+4. beats: its Status a few times per hang limit, so that the numerical node safe-stops the rig
+   when the supervisor itself hangs;
+5. at the end of the run, an abort or a fault, commands a safe stop (actuator to neutral, current
+   to zero), waits for the nodes to report it done, then commands a shutdown.
 
-The messages of each step arrive on Zenoh subscriber threads (callbacks that only decode and
-store); the main thread sleeps or spins between slots. On the end of the run, an abort or a
-fault, the supervisor commands a safe stop (actuator to neutral, current to zero), waits for the
-nodes to report it done, then commands a shutdown.
+The messages arrive on Zenoh subscriber threads (callbacks that only decode and store with
+their arrival time); the main thread wakes every millisecond to close steps and check.
 """
 
 from __future__ import annotations
@@ -33,11 +37,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from daemon.errors import ExitCode
-from daemon.loop.pacing import Pacer
-from daemon.loop.policy import ForceHold, MissPolicy
+from daemon.loop.policy import MissPolicy
 from daemon.loop.rt import apply_rt, freeze_gc, thaw_gc
-from daemon.transport.session import loop_publisher, open_session, set_runtime_env, zenoh_config
-from messages.codes import REASON_TEXT, CommandAction, LifecycleState, Reason, Severity
+from daemon.transport.session import open_session, set_runtime_env, zenoh_config
+from messages.codes import REASON_TEXT, CommandAction, LifecycleState, NodeId, Reason, Severity
 from messages.definitions import (
     Command,
     ControllerOutput,
@@ -46,7 +49,6 @@ from messages.definitions import (
     NumericalOutput,
     RigOutput,
     Status,
-    Tick,
 )
 from messages.keys import CONTROLLER, LOOP_NODES, NUMERICAL, RIG, SUPERVISOR, Keys
 from messages.records import EventRecord, StatusRecord, StepRecord, step_record
@@ -56,14 +58,21 @@ if TYPE_CHECKING:
     from daemon.config.root import RthsConfig
     from daemon.log.recorder import Recorder
 
-__all__ = ["RunOutcome", "StopFlags", "Supervisor"]
+__all__ = ["Peaks", "RunOutcome", "StopFlags", "Supervisor"]
 
 _ABORT_REASONS = (Reason.DEADLINE_CONSECUTIVE, Reason.DEADLINE_RATIO)
 _FAULT_SEVERITIES = (Severity.FAULT, Severity.INTERLOCK)
+_WAKE_S = 0.001
+"""The main thread's period (s): steps are closed and faults checked this often."""
+_AHEAD = 2
+"""Steps an output may be ahead of the latest NumericalOutput seen (-)."""
+_HORIZON_MAX_NS = 250_000_000
+"""The longest a step's record waits for its outputs (ns); an output later than that is
+counted as a late arrival (a hang shorter than this is a fault first)."""
 
 
 class StopFlags:
-    """Set by signal handlers (and nothing else): the loop polls them once a slot."""
+    """Set by signal handlers (and nothing else): the supervisor polls them every wake-up."""
 
     __slots__ = ("force_exit", "reason", "should_exit")
 
@@ -84,14 +93,21 @@ class RunOutcome:
     fault_node: str | None = None
     steps_planned: int = 0
     steps_ticked: int = 0
+    """Steps run and recorded."""
     steps_on_time: int = 0
     misses: int = 0
+    """Steps whose force missed its deadline (StepRecord.deadline_miss)."""
     skipped_slots: int = 0
+    """Clock slots that passed without a step (the numerical node woke a period late)."""
     max_consecutive_misses: int = 0
     late_arrivals: int = 0
+    """Outputs that came after their step was recorded (more than the hang limit late)."""
+    missing_outputs: int = 0
+    """Outputs of recorded steps that never came."""
     wall_s: float = 0.0
     startup_s: float = 0.0
     rate_hz: float = 0.0
+    miss_budget: float = 0.0
     latency_us: np.ndarray = field(default_factory=lambda: np.zeros(0))
     wake_late_us: np.ndarray = field(default_factory=lambda: np.zeros(0))
     peaks: dict[str, float] = field(default_factory=dict)
@@ -103,9 +119,20 @@ class RunOutcome:
     safe_stop_s: float | None = None
 
     @property
-    def clean(self) -> bool:
+    def miss_ratio(self) -> float:
+        """(misses + skipped slots) / (steps + skipped slots) (-)."""
+        total = self.steps_ticked + self.skipped_slots
+        return (self.misses + self.skipped_slots) / total if total else 0.0
+
+    @property
+    def completed(self) -> bool:
         """The run reached its planned end with no abort and no fault."""
-        return self.reason is Reason.COMPLETED and self.exit_code == ExitCode.OK
+        return self.reason is Reason.COMPLETED
+
+    @property
+    def clean(self) -> bool:
+        """Completed within the miss budget (``loop.miss_budget``)."""
+        return self.completed and self.exit_code == ExitCode.OK
 
 
 _PEAK_NAMES = ("u_ss", "a_body", "v_body", "v_bogie", "x_m", "u_c", "f_ss", "current")
@@ -129,20 +156,27 @@ class Peaks:
 
 
 class _RunState:
-    """What the supervisor keeps while it ticks one run's steps."""
+    """What the supervisor keeps while it closes one run's steps."""
 
     def __init__(self, cfg: RthsConfig, n: int) -> None:
+        self.n = n
         self.period_ns = round(cfg.tick_period * 1e9)
         self.deadline_ns = round(cfg.deadline * 1e9)
+        self.hang_ns = cfg.loop.hang_limit * self.period_ns
+        self.horizon_ns = min(self.hang_ns, _HORIZON_MAX_NS)
         window = max(1, round(cfg.loop.ratio_window_s / cfg.tick_period))
         self.policy = MissPolicy(cfg.loop.abort_consecutive, cfg.loop.abort_ratio, window)
-        self.hold = ForceHold()
-        self.tick_ns = np.zeros(n, dtype=np.int64)
-        self.wake_us = np.full(n, np.nan)
         self.latency_us = np.full(n, np.nan)
+        self.wake_us = np.full(n, np.nan)
         self.peaks = Peaks()
+        self.next = 0
+        """The next step to close."""
         self.on_time = 0
+        self.misses = 0
         self.skipped = 0
+        self.missing = 0
+        self.last_good = 0.0
+        self.last_slot_ns = 0
         self.last_ats: tuple[float, float, float] | None = None
 
 
@@ -154,7 +188,7 @@ def _sent(stored: tuple[Decoded, int] | None) -> tuple[int, Message] | None:
 
 
 class Supervisor:
-    """The clock of a run (see the module docstring).
+    """The supervisor of one run (see the module docstring).
 
     Parameters
     ----------
@@ -190,39 +224,50 @@ class Supervisor:
         self.children_ok = children_ok
         self.log = logging.getLogger("rths.supervisor")
         self.encoder = Encoder(run_id)
-        self.stats: dict[str, DecodeStats] = {n: DecodeStats() for n in (*LOOP_NODES, "other")}
+        self.stats = DecodeStats()
+        """The supervisor's own rejections of what it received."""
         outputs = {NUMERICAL: NumericalOutput, CONTROLLER: ControllerOutput, RIG: RigOutput}
-        self._dec = {n: Decoder(run_id, (cls,), self.stats[n]) for n, cls in outputs.items()}
-        self._dec["event"] = Decoder(run_id, (Event,), self.stats["other"])
-        self._dec["status"] = Decoder(run_id, (Status,), self.stats["other"])
-        self._store: dict[str, dict[int, Any]] = {n: {} for n in LOOP_NODES}
+        self._dec = {n: Decoder(run_id, (cls,), self.stats) for n, cls in outputs.items()}
+        self._dec["event"] = Decoder(run_id, (Event,), self.stats)
+        self._dec["status"] = Decoder(run_id, (Status,), self.stats)
+        self._store: dict[str, dict[int, tuple[Decoded, int]]] = {n: {} for n in LOOP_NODES}
         self._seen: dict[str, int] = dict.fromkeys(LOOP_NODES, -1)
         """Latest step each node's output arrived for, on time or late."""
-        self._lo = 0
-        self._hi = -1
+        self._seen_ns: dict[str, int] = dict.fromkeys(LOOP_NODES, 0)
+        """When that output arrived (ns)."""
+        self._closed_below = 0
         self._late = 0
         self._alive: set[str] = set()
-        self._ever_alive: set[str] = set()
         self._states: dict[str, LifecycleState] = {}
+        self._node_rejected: dict[str, int] = {}
         self._fault: tuple[Reason, str, str] | None = None
         self._lock = threading.Lock()
+        self._start_ns = 0
+        self._stopping = False
+        """The run has ended (or is ending): the rig's outputs are its safe stop's."""
 
     # -- callbacks (Zenoh threads: decode, store, flag; no Zenoh calls) -------------------------
     def _output_cb(self, kind: str) -> Callable[[Any], None]:
         dec = self._dec[kind].decode
         store = self._store[kind]
-        seen = self._seen
+        seen, seen_ns = self._seen, self._seen_ns
         mono = time.monotonic_ns
 
         def cb(sample: Any) -> None:
             t = mono()
-            res = dec(sample.payload.to_bytes(), None, self._hi)
+            # a node is never more than a step or two ahead of the clock (outputs of two
+            # nodes may arrive out of order): a step beyond is not of this run (rejected,
+            # FUTURE_STEP); a past one is a late arrival
+            data = sample.payload.to_bytes()
+            if self._stopping and kind == RIG:
+                return  # the rig's safe-stop ramp on its own clock: not steps of the run
+            res = dec(data, None, seen[NUMERICAL] + _AHEAD)
             if isinstance(res, Decoded):
                 k = res.header.step
                 if k > seen[kind]:  # the node is alive, late or not (hang detection)
-                    seen[kind] = k
-                if k < self._lo:
-                    self._late += 1
+                    seen[kind], seen_ns[kind] = k, t
+                if k < self._closed_below:
+                    self._late += 1  # its step was recorded without it
                 else:
                     store[k] = (res, t)
 
@@ -236,7 +281,6 @@ class Supervisor:
             return
         if sample.kind == zenoh.SampleKind.PUT:
             self._alive.add(node)
-            self._ever_alive.add(node)
             self._note(Severity.INFO, Reason.NONE, node, f"node {node} is up")
         else:
             self._alive.discard(node)
@@ -260,7 +304,10 @@ class Supervisor:
             return
         st: Status = res.msg  # type: ignore[assignment]
         node = self.keys.node_of(str(sample.key_expr)) or st.node.name.lower()
+        if node == SUPERVISOR:
+            return
         self._states[node] = st.state
+        self._node_rejected[node] = st.rejected
         if self.recorder is not None:
             rec = StatusRecord(
                 mono_ns=time.monotonic_ns(),
@@ -305,12 +352,12 @@ class Supervisor:
 
     # -- the run --------------------------------------------------------------------------------
     def run(self, stop: StopFlags) -> RunOutcome:
-        """Wait for the nodes, run the planned steps, stop safely; the outcome."""
+        """Wait for the nodes, start the clock, close the steps, stop safely; the outcome."""
         cfg = self.cfg
         set_runtime_env(cfg.zenoh)
         conf = zenoh_config(cfg.zenoh, self.listen, ())
-        out = RunOutcome(self.run_id)
-        out.rate_hz = 1.0 / cfg.tick_period
+        out = RunOutcome(self.run_id, rate_hz=1.0 / cfg.tick_period)
+        out.miss_budget = cfg.loop.miss_budget
         t_start = time.monotonic()
         with open_session(conf) as session:
             keys = self.keys
@@ -323,19 +370,19 @@ class Supervisor:
                 session.declare_subscriber(keys.output(kind), self._output_cb(kind))
                 for kind in self._store
             ]
-            tick_pub = loop_publisher(session, keys.tick, cfg.zenoh)
             cmd_pub = session.declare_publisher(keys.command)
+            beat_pub = session.declare_publisher(keys.status(SUPERVISOR))
             try:
-                if not self._wait_for_nodes(tick_pub, stop, out):
+                if not self._wait_for_nodes(stop, out):
                     self._note(Severity.FAULT, out.reason, SUPERVISOR, out.message)
                     return out
                 out.startup_s = time.monotonic() - t_start
                 self._collect_info(session, out)
-                out.rt["supervisor"] = [s.as_dict() for s in apply_rt(cfg.rt, SUPERVISOR)]
-                out.rt["supervisor"].append(freeze_gc(cfg.rt).as_dict())
+                out.rt[SUPERVISOR] = [s.as_dict() for s in apply_rt(cfg.rt, SUPERVISOR)]
+                out.rt[SUPERVISOR].append(freeze_gc(cfg.rt).as_dict())
                 self._record_rt(out)
                 t_loop = time.monotonic()
-                self._loop(tick_pub, stop, out)
+                self._watch(cmd_pub, beat_pub, stop, out)
                 out.wall_s = time.monotonic() - t_loop
             finally:
                 for sub in outs:  # the safe stop's outputs are not steps of the run
@@ -345,13 +392,12 @@ class Supervisor:
                 token.undeclare()
         return out
 
-    def _wait_for_nodes(self, tick_pub: Any, stop: StopFlags, out: RunOutcome) -> bool:
+    def _wait_for_nodes(self, stop: StopFlags, out: RunOutcome) -> bool:
         cfg = self.cfg
         deadline = time.monotonic() + cfg.loop.startup_timeout_s
         next_child = 0.0
         while True:
-            up = self._alive >= set(LOOP_NODES)
-            if up and tick_pub.matching_status.matching:
+            if self._alive >= set(LOOP_NODES):
                 return True
             now = time.monotonic()
             if stop.should_exit:
@@ -379,7 +425,7 @@ class Supervisor:
                 out.exit_code = ExitCode.STARTUP_FAILURE
                 out.message = (
                     f"not every node came up within {cfg.loop.startup_timeout_s:g} s: "
-                    f"missing {', '.join(missing) or 'the tick subscriber'}"
+                    f"missing {', '.join(missing)}"
                 )
                 return False
             time.sleep(0.01)
@@ -422,82 +468,67 @@ class Supervisor:
             payload = data.encode() if isinstance(data, str) else json.dumps(num).encode()
             self.recorder.add_attachment(Attachment(ATTACH_MANIFEST, payload))
 
-    def _loop(self, tick_pub: Any, stop: StopFlags, out: RunOutcome) -> None:
-        """Tick the planned steps, closing each in the next slot; the verdict into ``out``."""
+    def _watch(self, cmd_pub: Any, beat_pub: Any, stop: StopFlags, out: RunOutcome) -> None:
+        """START the clock, then close the steps as they come until the run ends or stops."""
         cfg = self.cfg
         n = max(1, round(cfg.loop.duration_s / cfg.step_dt))
         out.steps_planned = n
         run = _RunState(cfg, n)
-        self._run = run
-        pacer = Pacer(run.period_ns, round(cfg.loop.spin_us * 1e3))
-        enc, put, mono = self.encoder.encode, tick_pub.put, time.monotonic_ns
-        every = max(1, round(0.25 / cfg.tick_period))
-        check_children = max(1, round(0.1 / cfg.tick_period))
+        mono = time.monotonic_ns
+        beat_ns = max(run.period_ns, min(10_000_000, run.hang_ns // 5))
+        progress_ns = 250_000_000
+        child_ns = 100_000_000
+        next_beat = next_progress = next_child = 0
+        self._start_ns = mono()
+        cmd_pub.put(self.encoder.encode(Command(CommandAction.START, Reason.NONE, 0.0), 0))
         reason: Reason | None = None
-        pacer.start()
-        k = 0
-        pending = -1
-        while k < n:
-            slot = pacer.wait()
-            if slot.skipped:
-                reason = reason or self._skipped(slot, k, run)
-            if pending >= 0:
-                reason = reason or self._close(pending)
-                pending = -1
-            reason = reason or self._stop_reason(stop, k % check_children == 0)
+        while run.next < n:
+            now = mono()
+            reason = self._close_ready(run, now, force=False)
+            if run.next >= n:
+                break
+            reason = reason or self._stop_reason(stop, now >= next_child) or self._hung(run, now)
+            if now >= next_child:
+                next_child = now + child_ns
             if reason is not None:
                 break
-            self._hi = k
-            t_send = mono()
-            put(enc(Tick(k * cfg.step_dt, run.hold.value), k, t_send))
-            run.tick_ns[k] = t_send
-            run.wake_us[k] = slot.late_ns / 1e3
-            pending = k
-            k += 1
-            out.steps_ticked = k
-            if k % every == 0:
-                if self.progress is not None:
-                    self.progress(k, n)
-                self._drop_closed()
-        if pending >= 0:  # the last step: wait out its deadline, then close it
-            end = int(run.tick_ns[pending]) + run.deadline_ns
-            while mono() < end and pending not in self._store[RIG]:
-                time.sleep(50e-6)
-            reason = reason or self._close(pending)
+            if now >= next_beat:
+                next_beat = now + beat_ns
+                beat = Status(NodeId.SUPERVISOR, LifecycleState.ACTIVE, run.next, 0, 0.0)
+                beat_pub.put(self.encoder.encode(beat, run.next))
+            if self.progress is not None and now >= next_progress:
+                next_progress = now + progress_ns
+                self.progress(run.next, n)
+            time.sleep(_WAKE_S)
+        if reason is not None:  # record what came of the steps already started
+            self._stopping = True
+            self._close_ready(run, mono(), force=True)
         if self.progress is not None:
-            self.progress(out.steps_ticked, n)
-        out.misses = run.policy.misses
+            self.progress(run.next, n)
+        self._fill(out, run)
+        self._verdict(out, reason, run.policy)
+
+    def _fill(self, out: RunOutcome, run: _RunState) -> None:
+        out.steps_ticked = run.next
+        out.steps_on_time = run.on_time
+        out.misses = run.misses
         out.skipped_slots = run.skipped
         out.max_consecutive_misses = run.policy.max_consecutive
         out.late_arrivals = self._late
-        out.latency_us = run.latency_us[: out.steps_ticked]
-        out.wake_late_us = run.wake_us[: out.steps_ticked]
-        out.steps_on_time = run.on_time
+        out.missing_outputs = run.missing
+        out.latency_us = run.latency_us[: run.next]
+        out.wake_late_us = run.wake_us[: run.next]
         out.peaks = run.peaks.values
         out.ats = run.last_ats
-        self._verdict(out, reason, run.policy)
-
-    def _skipped(self, slot: Any, k: int, run: _RunState) -> Reason | None:
-        """Slots the supervisor woke too late for: each a miss; a warning event."""
-        run.skipped += slot.skipped
-        behind_ms = (slot.late_ns + slot.skipped * run.period_ns) / 1e6
-        self._note(
-            Severity.WARNING,
-            Reason.NONE,
-            SUPERVISOR,
-            f"supervisor woke {behind_ms:.1f} ms late: {slot.skipped} slot(s) skipped",
-            k,
-            float(slot.skipped),
-        )
-        reason = None
-        for _ in range(slot.skipped):
-            reason = reason or run.policy.record(True)
-        return reason
 
     def _stop_reason(self, stop: StopFlags, check_children: bool) -> Reason | None:
-        """A fault reported, a stop asked for, or a child process gone."""
+        """A fault reported, the recorder failed, a stop asked for, or a child process gone."""
         if self._fault is not None:
             return self._fault[0]
+        rec = self.recorder
+        if rec is not None and rec.error is not None:
+            self._set_fault(Reason.RECORDER_ERROR, SUPERVISOR, f"recorder: {rec.error}")
+            return Reason.RECORDER_ERROR
         if stop.should_exit:
             return stop.reason
         if check_children and self.children_ok is not None:
@@ -507,78 +538,151 @@ class Supervisor:
                 return Reason.NODE_VANISHED
         return None
 
-    def _close(self, j: int) -> Reason | None:
-        """Close step j: on time or a miss (the force held), recorded; a hang or an abort."""
-        run = self._run
-        self._lo = j + 1
+    def _close_ready(self, run: _RunState, now: int, force: bool) -> Reason | None:
+        """Close every step whose outputs are in, or whose wait is over; an abort reason."""
+        reason: Reason | None = None
+        store = self._store
+        while run.next < run.n:
+            j = run.next
+            num = store[NUMERICAL].get(j)
+            if force and num is None and self._seen[NUMERICAL] < j:
+                break  # a step the clock never started
+            last = j == run.n - 1
+            ready = (
+                num is not None
+                and j in store[CONTROLLER]
+                and j in store[RIG]
+                and (last or j + 1 in store[NUMERICAL])
+            )
+            if not (ready or force or now > self._reference_ns(run, j) + run.horizon_ns):
+                break
+            reason = reason or self._close(run, j)
+        return reason
+
+    def _reference_ns(self, run: _RunState, j: int) -> int:
+        """When step j's outputs began to be due: NumericalOutput(j)'s arrival, or estimated."""
+        num = self._store[NUMERICAL].get(j)
+        if num is not None:
+            return num[1]
+        k, t = self._seen[NUMERICAL], self._seen_ns[NUMERICAL]
+        if k < 0:
+            return self._start_ns + (j + 1) * run.period_ns
+        return t + (j - k) * run.period_ns
+
+    def _close(self, run: _RunState, j: int) -> Reason | None:
+        """Record step j with every output that came; its verdict into the policy."""
         got = {name: store.pop(j, None) for name, store in self._store.items()}
-        rig = got[RIG]
-        on_time = rig is not None and rig[1] <= run.tick_ns[j] + run.deadline_ns
-        f_used = run.hold.update(rig[0].msg.f_ss if on_time else None)
-        verdict = run.policy.record(not on_time)
-        run.on_time += on_time
-        if rig is not None:
-            run.latency_us[j] = (rig[1] - run.tick_ns[j]) / 1e3
+        self._closed_below = j + 1
+        run.next = j + 1
+        num, rig = got[NUMERICAL], got[RIG]
+        nxt = self._store[NUMERICAL].get(j + 1)
+        verdict = None
+        if num is not None:
+            m: NumericalOutput = num[0].msg  # type: ignore[assignment]
+            run.last_slot_ns = m.slot_ns
+            run.wake_us[j] = m.wake_late_us
+            run.skipped += m.skipped
+            for _ in range(m.skipped):
+                verdict = verdict or run.policy.record(True)
+            slot_ns = m.slot_ns
+        else:
+            slot_ns = run.last_slot_ns + run.period_ns
+            run.last_slot_ns = slot_ns
+        rig_ns = None if rig is None else rig[1]
+        force_us = None
+        if nxt is not None:  # the numerical node's own verdict on this step's force
+            after: NumericalOutput = nxt[0].msg  # type: ignore[assignment]
+            miss = bool(after.held)
+            f_applied = after.f_ss
+            force_us = None if miss else after.f_latency_us
+        else:  # the last step, or the next output lost: judged on what reached the supervisor
+            ref = num[1] if num is not None else slot_ns
+            miss = rig_ns is None or rig_ns - ref > run.deadline_ns
+            f_applied = run.last_good if miss else rig[0].msg.f_ss  # type: ignore[union-attr]
+        if not miss:
+            run.last_good = f_applied
+            run.on_time += 1
+        else:
+            run.misses += 1
+        verdict = verdict or run.policy.record(miss)
+        lat = (
+            force_us
+            if force_us is not None
+            else (None if rig_ns is None else (rig_ns - slot_ns) / 1e3)
+        )
+        if lat is not None:
+            run.latency_us[j] = lat
+        missing = [name for name in LOOP_NODES if got[name] is None]
+        run.missing += len(missing)
         rec = step_record(
             step=j,
             t=j * self.cfg.step_dt,
-            tick_ns=int(run.tick_ns[j]),
-            deadline_miss=not on_time,
-            held=not on_time,
+            tick_ns=int(slot_ns),
+            deadline_miss=miss,
             consecutive_misses=run.policy.consecutive,
-            f_ss_applied=f_used,
-            numerical=_sent(got[NUMERICAL]),
+            f_ss_applied=f_applied,
+            numerical=_sent(num),
             controller=_sent(got[CONTROLLER]),
             rig=_sent(rig),
-            rig_received_ns=None if rig is None else rig[1],
-            wake_late_us=float(run.wake_us[j]),
+            rig_received_ns=rig_ns,
+            force_latency_us=force_us,
+            missing=missing,
         )
         run.peaks.update(rec)
         if rec.a0 is not None:
             run.last_ats = (rec.a0, rec.a1, rec.a2)  # type: ignore[assignment]
         if self.recorder is not None:
             self.recorder.add_step(rec)
-        return self._hung(j) or verdict
+        return verdict
 
-    def _hung(self, j: int) -> Reason | None:
-        """A hang: a node with no output for ``hang_steps`` steps while its token stays.
+    def _hung(self, run: _RunState, now: int) -> Reason | None:
+        """A hang: the clock silent, or a node ``hang_steps`` behind it, its token staying.
 
-        The first node of the chain that is (nearly: ``margin`` steps) as silent is named, since
-        the nodes after a hung one fall silent with it, a step or so later (a message can reach
-        one subscriber and not the next when its sender stops).
+        The numerical node is the clock: it hangs when its outputs stop for the hang limit. A
+        node after it hangs when its latest output lags the clock's by ``hang_steps``; the first
+        of the chain that is (nearly: ``margin`` steps) that far behind is named, since the nodes
+        after a hung one fall silent with it, a step or so later.
         """
         hang = self.cfg.loop.hang_limit
-        gaps = [j - self._seen[name] for name in LOOP_NODES]
+        k_clock, t_clock = self._seen[NUMERICAL], self._seen_ns[NUMERICAL]
+        since = t_clock if k_clock >= 0 else self._start_ns + run.period_ns
+        if k_clock < run.n - 1 and now - since > run.hang_ns:
+            gap_ms = (now - since) / 1e6
+            self._set_fault(
+                Reason.NODE_HUNG,
+                NUMERICAL,
+                f"node {NUMERICAL} hung: no output for {gap_ms:.0f} ms while its token stayed",
+            )
+            return Reason.NODE_HUNG
+        gaps = [k_clock - self._seen[name] for name in (CONTROLLER, RIG)]
         if max(gaps) < hang:
             return None
         margin = min(3, hang // 4)
         i = next(i for i, g in enumerate(gaps) if g >= hang - margin)
-        name, gap = LOOP_NODES[i], gaps[i]
+        name, gap = (CONTROLLER, RIG)[i], gaps[i]
         ms = gap * self.cfg.tick_period * 1e3
         self._set_fault(
             Reason.NODE_HUNG,
             name,
-            f"node {name} hung: no output for {gap} steps ({ms:.0f} ms) while its token stayed",
+            f"node {name} hung: {gap} steps ({ms:.0f} ms) behind the clock while its token stayed",
         )
         return Reason.NODE_HUNG
-
-    def _drop_closed(self) -> None:
-        """Drop messages stored just after their step closed (the subscriber threads insert
-        meanwhile; ``list()`` takes an atomic copy)."""
-        lo = self._lo
-        for store in self._store.values():
-            for j in list(store):
-                if j < lo:
-                    store.pop(j, None)
 
     def _verdict(self, out: RunOutcome, reason: Reason | None, policy: MissPolicy) -> None:
         cfg = self.cfg
         if reason is None:
-            out.reason, out.exit_code = Reason.COMPLETED, ExitCode.OK
-            out.message = (
-                f"completed {out.steps_ticked} steps; {out.misses} deadline miss(es)"
-                f" ({out.skipped_slots} skipped slot(s))"
+            out.reason = Reason.COMPLETED
+            budget = cfg.loop.miss_budget
+            figures = (
+                f"{out.misses} deadline miss(es), {out.skipped_slots} skipped slot(s): "
+                f"{out.miss_ratio:.3%} (budget {budget:.3%})"
             )
+            if out.miss_ratio <= budget:
+                out.exit_code = ExitCode.OK
+                out.message = f"completed {out.steps_ticked} steps, clean; {figures}"
+            else:
+                out.exit_code = ExitCode.DEGRADED
+                out.message = f"completed {out.steps_ticked} steps, degraded; {figures}"
         elif reason in _ABORT_REASONS:
             out.reason, out.exit_code = reason, ExitCode.ABORTED
             if reason is Reason.DEADLINE_CONSECUTIVE:
@@ -599,6 +703,8 @@ class Supervisor:
             text = REASON_TEXT.get(reason, reason.name) if fault is None else fault[2]
             out.message = f"fault at step {out.steps_ticked}: {text}"
         sev = Severity.INFO if out.exit_code == ExitCode.OK else Severity.FAULT
+        if out.exit_code == ExitCode.DEGRADED:
+            sev = Severity.WARNING
         self._note(sev, out.reason, SUPERVISOR, out.message, out.steps_ticked)
 
     def _stop_nodes(self, cmd_pub: Any, stop: StopFlags, out: RunOutcome) -> None:
@@ -607,7 +713,7 @@ class Supervisor:
         reason = out.reason if out.reason is not Reason.NONE else Reason.COMPLETED
         ramp = cfg.loop.safe_stop_ramp_s
         t0 = time.monotonic()
-        k = self._hi + 1
+        k = self._closed_below
         cmd_pub.put(self.encoder.encode(Command(CommandAction.SAFE_STOP, reason, ramp), k))
         hung = self._fault[1] if self._fault and self._fault[0] is Reason.NODE_HUNG else None
         waiting = {n for n in (CONTROLLER, RIG) if n in self._alive and n != hung}
@@ -643,6 +749,16 @@ class Supervisor:
         while self._alive and time.monotonic() < end and not stop.force_exit:
             time.sleep(0.005)
         out.node_states = {n: s.name for n, s in self._states.items()}
-        out.rejected = {n: s.as_dict() for n, s in self.stats.items() if s.rejected()}
+        out.rejected = _rejections(self._node_rejected, self.stats)
         if math.isnan(out.wall_s):
             out.wall_s = 0.0
+
+
+def _rejections(by_node: dict[str, int], own: DecodeStats) -> dict[str, dict[str, Any]]:
+    """Inputs rejected, under the process that rejected them (each node's own count)."""
+    out: dict[str, dict[str, Any]] = {
+        node: {"rejected": n} for node, n in sorted(by_node.items()) if n
+    }
+    if own.rejected():
+        out[SUPERVISOR] = own.as_dict()
+    return out

@@ -23,7 +23,6 @@ from messages.keys import (
 
 def test_keys_of_a_run() -> None:
     k = Keys("r1")
-    assert k.tick == "rths/r1/tick"
     assert k.command == "rths/r1/command"
     assert k.numerical_out == k.output(NUMERICAL) == "rths/r1/out/numerical"
     assert k.controller_out == k.output(CONTROLLER) == "rths/r1/out/controller"
@@ -38,9 +37,9 @@ def test_keys_of_a_run() -> None:
 
 def test_two_runs_share_no_key() -> None:
     a, b = Keys("bench-a"), Keys("bench-b")
-    ka = {a.tick, a.command, a.numerical_out, a.controller_out, a.rig_out}
+    ka = {a.command, a.numerical_out, a.controller_out, a.rig_out}
     ka |= {a.alive(n) for n in NODES} | {a.event(n) for n in NODES}
-    kb = {b.tick, b.command, b.numerical_out, b.controller_out, b.rig_out}
+    kb = {b.command, b.numerical_out, b.controller_out, b.rig_out}
     kb |= {b.alive(n) for n in NODES} | {b.event(n) for n in NODES}
     assert not ka & kb
     assert all(x.startswith("rths/bench-a/") for x in ka)
@@ -50,7 +49,7 @@ def test_two_runs_share_no_key() -> None:
 
 def test_replay_namespace() -> None:
     k = Keys.replay("r1")
-    assert k.tick == "rths_replay/r1/tick" and k.root == "rths_replay"
+    assert k.rig_out == "rths_replay/r1/out/rig" and k.root == "rths_replay"
     with pytest.raises(ValueError):
         Keys("r1", root="other")
 
@@ -68,12 +67,12 @@ def test_replayed_log_channels() -> None:
 
 def test_message_type_and_node_of_keys() -> None:
     k = Keys("r1")
-    assert k.message_type(k.tick) is MessageType.TICK
+    assert k.message_type(k.numerical_out) is MessageType.NUMERICAL_OUTPUT
     assert k.message_type(k.rig_out) is MessageType.RIG_OUTPUT
     assert k.message_type(k.event(RIG)) is MessageType.EVENT
     assert k.message_type(k.status(RIG)) is MessageType.STATUS
     assert k.message_type(k.alive(RIG)) is None
-    assert k.message_type("rths/r2/tick") is None
+    assert k.message_type("rths/r2/out/rig") is None
     assert k.node_of(k.alive(CONTROLLER)) == CONTROLLER
     assert k.node_of("rths/r2/alive/rig") is None
     assert k.node_of("rths/r1/alive/ghost") is None

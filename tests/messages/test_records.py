@@ -8,7 +8,7 @@ import math
 import pytest
 
 from messages.codes import CommandAction, Reason
-from messages.definitions import Command, ControllerOutput, NumericalOutput, RigOutput, Tick
+from messages.definitions import Command, ControllerOutput, NumericalOutput, RigOutput
 from messages.records import (
     EventRecord,
     StepRecord,
@@ -61,11 +61,13 @@ def test_non_finite_becomes_null() -> None:
 
 
 def test_stringify_golden() -> None:
-    res = decode(encode(Tick(t=0.002, f_ss=-1.5), "golden", step=1, send_ns=42), "golden")
+    start = Command(CommandAction.START, Reason.NONE, 0.25)
+    res = decode(encode(start, "golden", step=1, send_ns=42), "golden")
     assert stringify(res, indent=None) == (
-        '{"header": {"version": 1, "type": "TICK", "run_tag": "'
+        '{"header": {"version": 1, "type": "COMMAND", "run_tag": "'
         + res.header.run_tag.hex()
-        + '", "step": 1, "send_ns": 42}, "msg": {"type": "TICK", "t": 0.002, "f_ss": -1.5}}'
+        + '", "step": 1, "send_ns": 42}, "msg": {"type": "COMMAND", "action": "START", '
+        '"reason": "NONE", "ramp_s": 0.25}}'
     )
     cmd = Command(CommandAction.SHUTDOWN, Reason.COMPLETED, math.inf)
     assert json.loads(stringify(cmd)) == {
@@ -89,23 +91,28 @@ def test_step_record_from_decoded_messages() -> None:
         assert not hasattr(res, "reason")
         return res.header.send_ns, res.msg  # type: ignore[union-attr]
 
-    num = dec(NumericalOutput(1e-3, 0.2, 0.01, -0.02, 3e-4, 50.0, 40.0), 1_000_150_000)
+    num = dec(
+        NumericalOutput(1e-3, 0.2, 0.01, -0.02, 3e-4, 50.0, 40.0, 2.0, 0.0, 10**9, 0, 0),
+        1_000_150_000,
+    )
     ctl = dec(ControllerOutput(1e-3, 0.03, 1.1e-3, 1.0, 0.02, 2e-4, 0.01, -0.02, 9.0, 1),
               1_000_260_500)  # fmt: skip
     rig = dec(RigOutput(75.0, 1.0, 0.9, 0.9e-3, 0.02, 5.0, 3), 1_000_300_000)
     rec = step_record(
-        step=9, t=0.018, tick_ns=1_000_000_000, deadline_miss=False, held=False,
+        step=9, t=0.018, tick_ns=1_000_000_000, deadline_miss=False,
         consecutive_misses=0, f_ss_applied=75.0, numerical=num, controller=ctl, rig=rig,
-        rig_received_ns=1_000_420_000, wake_late_us=1.5,
+        rig_received_ns=1_000_420_000, force_latency_us=410.0,
     )  # fmt: skip
     assert rec.lat_numerical_us == 150.0 and rec.lat_controller_us == 110.5
     assert rec.lat_rig_us == 39.5 and rec.lat_return_us == 120.0 and rec.lat_step_us == 420.0
     assert (rec.u_ss, rec.x_m, rec.f_ss, rec.rig_flags, rec.a1) == (1e-3, 0.9e-3, 75.0, 3, 0.02)
     assert rec.compute_numerical_us == 40.0 and rec.compute_rig_us == 5.0
+    assert rec.wake_late_us == 2.0 and rec.force_latency_us == 410.0 and rec.missing is None
     missed = step_record(
-        step=10, t=0.02, tick_ns=1_002_000_000, deadline_miss=True, held=True,
+        step=10, t=0.02, tick_ns=1_002_000_000, deadline_miss=True,
         consecutive_misses=1, f_ss_applied=75.0, numerical=num, controller=None, rig=None,
-        rig_received_ns=None,
+        rig_received_ns=None, missing=("controller", "rig"),
     )  # fmt: skip
     assert missed.u_ss == 1e-3 and missed.x_m is None and missed.f_ss is None
     assert missed.lat_controller_us is None and missed.lat_step_us is None
+    assert missed.held and missed.missing == "controller,rig"

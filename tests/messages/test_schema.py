@@ -57,7 +57,7 @@ def test_units_and_number_types() -> None:
     assert p["u_ss"]["description"].endswith("[m]")
     assert p["a_body"]["description"].endswith("[m/s^2]")
     c = json_schema(Command)["properties"]
-    assert c["action"]["type"] == "integer" and c["action"]["enum"] == [1, 2]
+    assert c["action"]["type"] == "integer" and c["action"]["enum"] == [1, 2, 3]
     assert "1 SAFE_STOP" in c["action"]["description"]
 
 

@@ -21,7 +21,6 @@ from messages.definitions import (
     NumericalOutput,
     RigOutput,
     Status,
-    Tick,
 )
 from messages.wire import (
     HEADER_SIZE,
@@ -40,8 +39,9 @@ from messages.wire import (
 
 RUN = "bench-a_2025.01"
 SAMPLES = {
-    MessageType.TICK: Tick(t=0.004, f_ss=-123.25),
-    MessageType.NUMERICAL_OUTPUT: NumericalOutput(1e-3, -0.25, 0.012, -0.03, 2e-4, 55.5, 80.0),
+    MessageType.NUMERICAL_OUTPUT: NumericalOutput(
+        1e-3, -0.25, 0.012, -0.03, 2e-4, 55.5, 80.0, 3.0, 410.0, 10**12, 0, 0
+    ),
     MessageType.CONTROLLER_OUTPUT: ControllerOutput(
         1e-3, 0.01, 1.02e-3, 1.01, 0.025, 3.1e-4, 0.012, -0.03, 12.0, 1
     ),
@@ -62,9 +62,9 @@ def test_run_tag_is_blake2b_64() -> None:
 
 
 def test_header_and_payload_layout_against_hand_packing() -> None:
-    got = encode(Tick(t=0.004, f_ss=-123.25), RUN, step=2, send_ns=987_654_321)
-    want = struct.pack("<BBQ", WIRE_VERSION, 1, 0)[:2] + run_tag(RUN)
-    want += struct.pack("<QQdd", 2, 987_654_321, 0.004, -123.25)
+    got = encode(Command(CommandAction.SHUTDOWN, Reason.COMPLETED, 0.5), RUN, 2, 987_654_321)
+    want = struct.pack("<BB", WIRE_VERSION, 5) + run_tag(RUN)
+    want += struct.pack("<QQIId", 2, 987_654_321, 2, 1, 0.5)
     assert got == want
     assert HEADER_SIZE == 26 and len(got) == 42
     rig = encode(SAMPLES[MessageType.RIG_OUTPUT], RUN, 7, 5)
@@ -97,7 +97,7 @@ def test_encoder_matches_encode_and_defaults_send_time_to_monotonic() -> None:
     import time
 
     enc = Encoder(RUN)
-    m = SAMPLES[MessageType.TICK]
+    m = SAMPLES[MessageType.COMMAND]
     assert enc.encode(m, 3, 11) == encode(m, RUN, 3, 11) == encode(m, run_tag(RUN), 3, 11)
     t0 = time.monotonic_ns()
     res = decode(enc.encode(m, 3))
@@ -121,7 +121,7 @@ def test_rejections_each_reason() -> None:
     assert _reason(decode(good + b"\0", RUN)) is RejectReason.WRONG_SIZE
     assert _reason(decode(b"\x02" + good[1:], RUN)) is RejectReason.WRONG_VERSION
     assert _reason(decode(good[:1] + b"\x63" + good[2:], RUN)) is RejectReason.UNKNOWN_TYPE
-    assert _reason(decode(good, RUN, accept=[Tick])) is RejectReason.UNEXPECTED_TYPE
+    assert _reason(decode(good, RUN, accept=[RigOutput])) is RejectReason.UNEXPECTED_TYPE
     assert _reason(decode(good, "another-run")) is RejectReason.WRONG_RUN
     assert _reason(decode(good, RUN, min_step=11)) is RejectReason.PAST_STEP
     assert _reason(decode(good, RUN, max_step=9)) is RejectReason.FUTURE_STEP
@@ -144,7 +144,7 @@ def test_non_finite_rejected_in_every_float_field(kind: MessageType, bad: float)
 
 
 def test_huge_finite_values_are_not_mistaken_for_non_finite() -> None:
-    msg = NumericalOutput(1.7e308, 1.7e308, 1.0, 1.0, 1.0, 1.0, 1.0)  # sum overflows to inf
+    msg = NumericalOutput(1.7e308, 1.7e308, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0, 0, 0, 0)  # sum: inf
     res = decode(encode(msg, RUN, 1, 1), RUN)
     assert isinstance(res, Decoded) and res.msg == msg
 
@@ -158,7 +158,7 @@ def test_decoder_counts_by_reason() -> None:
         good[:5],
         good + b"x",
         b"\x09" + good[1:],
-        encode(Tick(0.0, 0.0), RUN, 1, 1),
+        encode(Command(CommandAction.START, Reason.NONE, 0.0), RUN, 1, 1),
     ]
     for data in outcomes:
         dec.decode(data)
@@ -182,7 +182,7 @@ def test_shared_stats_between_decoders() -> None:
     stats = DecodeStats()
     a, b = Decoder(RUN, stats=stats), Decoder(None, stats=stats)
     a.decode(b"")
-    b.decode(encode(Tick(0.0, 0.0), "x", 0, 0))  # any run accepted by b
+    b.decode(encode(Command(CommandAction.START, Reason.NONE, 0.0), "x", 0, 0))  # any run
     assert stats.accepted == 1 and stats.rejected() == 1
 
 
@@ -193,7 +193,7 @@ def test_bad_run_argument_is_a_programming_error() -> None:
 
 
 def test_memoryview_and_bytearray_accepted() -> None:
-    data = encode(SAMPLES[MessageType.TICK], RUN, 1, 1)
+    data = encode(SAMPLES[MessageType.COMMAND], RUN, 1, 1)
     assert isinstance(decode(memoryview(data), RUN), Decoded)
     assert isinstance(decode(bytearray(data), RUN), Decoded)
 

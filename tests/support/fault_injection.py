@@ -54,7 +54,6 @@ from messages.definitions import (
     NumericalOutput,
     RigOutput,
     Status,
-    Tick,
 )
 from messages.keys import LOOP_NODES, Keys
 from messages.wire import Decoded, Decoder, Encoder
@@ -105,10 +104,8 @@ _RTHS = (sys.executable, "-m", "daemon.cli")
 
 def _sample(cls: type[Message]) -> Message:
     """A valid message of ``cls`` with plausible finite values."""
-    if cls is Tick:
-        return Tick(1.0, 100.0)
     if cls is NumericalOutput:
-        return NumericalOutput(1e-3, 0.05, 0.01, -0.01, 1e-4, 100.0, 50.0)
+        return NumericalOutput(1e-3, 0.05, 0.01, -0.01, 1e-4, 100.0, 50.0, 1.0, 0.0, 10**9, 0, 0)
     if cls is ControllerOutput:
         return ControllerOutput(1e-3, 0.01, 1e-3, 1.0, 0.025, 3e-4, 0.01, -0.01, 20.0, 1)
     if cls is RigOutput:
@@ -152,7 +149,7 @@ def malformed_payload(
     if kind == "wrong_version":
         return bytes([valid[0] + 98]) + valid[1:]
     if kind == "wrong_type":
-        other = Tick if cls is not Tick else RigOutput
+        other = NumericalOutput if cls is not NumericalOutput else RigOutput
         return enc.encode(_sample(other), step)
     if kind == "wrong_run":
         return Encoder(f"not-{run_id}"[:64]).encode(good, step)
@@ -203,7 +200,6 @@ class RunWatch:
         """(arrival monotonic ns, node, state, steps, rejected)."""
         self.last_controller: ControllerOutput | None = None
         self.last_rig: RigOutput | None = None
-        self.tick_times: list[tuple[int, int]] = []
         self._decoder = Decoder(run_id)
         self._sessions = []
         for _ in range(2):
@@ -264,11 +260,9 @@ class RunWatch:
                 self.last_controller = msg
             elif isinstance(msg, RigOutput):
                 self.last_rig = msg
-            elif isinstance(msg, Tick):
-                self.tick_times.append((t, k))
 
     # queries
-    def step(self, name: str = "tick") -> int:
+    def step(self, name: str = "out/numerical") -> int:
         """The latest step seen on ``rths/<run>/<name>`` (-1 if none)."""
         with self._lock:
             return self.last_step.get(name, -1)
@@ -276,7 +270,7 @@ class RunWatch:
     def wait_stepping(
         self, min_steps: int, timeout_s: float, proc: subprocess.Popen[bytes] | None = None
     ) -> bool:
-        """Every loop node up and at least ``min_steps`` ticks seen (False if ``proc`` ends)."""
+        """Every loop node up and at least ``min_steps`` steps seen (False if ``proc`` ends)."""
         end = time.monotonic() + timeout_s
         while time.monotonic() < end and (proc is None or proc.poll() is None):
             with self._lock:
@@ -344,9 +338,9 @@ class RunWatch:
         """Publish malformed payloads on each key of ``targets`` at ``rate_hz`` per key.
 
         The step of each payload follows its receivers: ``step_keys[key]`` names the keys whose
-        latest steps say what every receiver of ``key`` expects next (a node's own output, the
-        tick for the supervisor, which accepts only the step it ticked last); the payload takes
-        the lowest, so a "past" one is in the past for all of them. Default: the tick.
+        latest steps say what every receiver of ``key`` expects next (a node's own output; the
+        clock's for the supervisor, which accepts no step beyond it); the payload takes the
+        lowest, so a "past" one is in the past for all of them. Default: the clock's.
         """
         import zenoh
 
@@ -376,7 +370,7 @@ class RunWatch:
             i += 1
             for key, cls in targets.items():
                 kind_k = "wrong_run" if kind in _STEP_KINDS and cls in _STEPLESS else kind
-                refs = (step_keys or {}).get(key, ("tick",))
+                refs = (step_keys or {}).get(key, ("out/numerical",))
                 step = max(0, min(self.step(r) for r in refs) + 1)
                 pubs[key].put(malformed_payload(kind_k, cls, self.run_id, step, rng))
                 stats.sent[key][kind_k] += 1
@@ -539,19 +533,19 @@ def _state(pid: int) -> str:
 
 
 _TARGETS: dict[str, dict[str, type[Message]]] = {
-    "numerical": {"tick": Tick},
+    "numerical": {"out/rig": RigOutput},
     "controller": {"out/numerical": NumericalOutput},
     "rig": {"out/controller": ControllerOutput},
-    "supervisor": {"out/rig": RigOutput, "event/rig": Event, "status/rig": Status},
+    "supervisor": {"out/controller": ControllerOutput, "event/rig": Event, "status/rig": Status},
 }
 """The input keys of each process (relative to the run prefix) and their message class."""
 _STEP_REF: dict[str, tuple[str, ...]] = {
-    "tick": ("out/numerical",),
-    "out/numerical": ("out/controller", "tick"),
-    "out/controller": ("out/rig", "tick"),
+    "out/rig": ("out/numerical",),
+    "out/numerical": ("out/controller", "out/numerical"),
+    "out/controller": ("out/rig", "out/numerical"),
 }
 """Per key, the keys whose latest steps say what its receivers expect next: each node's own
-output, and the tick for the supervisor (which also hears every output key)."""
+output, and the clock's (the numerical node's) for the supervisor, which hears every output."""
 
 
 def run_case(
@@ -639,7 +633,7 @@ def _run_once(
             for n in flood_nodes:
                 targets.update({f"{watch.keys.prefix}/{k}": c for k, c in _TARGETS[n].items()})
             rel = {k: k.removeprefix(watch.keys.prefix + "/") for k in targets}
-            step_keys = {k: _STEP_REF.get(r, ("tick",)) for k, r in rel.items()}
+            step_keys = {k: _STEP_REF.get(r, ("out/numerical",)) for k, r in rel.items()}
             if not watch.wait_links(targets):
                 res.check(False, "the flood session never reached the receivers")
             res.inject_step = watch.step()
@@ -745,8 +739,8 @@ def _finish(
         res.steps_ticked = summary["steps"]["ticked"]
         res.node_exit_codes = summary.get("node_exit_codes", {})
         if summary.get("rejected"):
-            res.rejected.update(
-                {f"supervisor:{k}": v["by_reason"] for k, v in summary["rejected"].items()}
+            res.rejected.update(  # under the process that rejected them
+                {f"summary:{k}": v.get("by_reason", v) for k, v in summary["rejected"].items()}
             )
     _check_outcome(res, summary, watch, work, record, cfg, replay, t_inject)
     if watch is not None:
@@ -897,10 +891,12 @@ def _check_flood(
         res.check(got >= 0.95 * n, f"{node} counted {got} rejections of {n} sent")
         log = (work / "run.logs" / f"{node}.log").read_text(errors="replace")
         res.check("rejected input" in log, f"{node}.log does not log the rejections")
-    sup_sent = sum(n for k, n in sent.items() if k.endswith(("out/rig", "event/rig", "status/rig")))
+    sup_keys = tuple(_TARGETS["supervisor"])
+    sup_sent = sum(n for k, n in sent.items() if k.endswith(sup_keys))
     if sup_sent:
         sup = summary.get("rejected", {})
-        got = sum(v["rejected"] for v in sup.values()) + summary["steps"]["late_arrivals"]
+        own = sup.get("supervisor", {}).get("rejected", 0)
+        got = own + summary["steps"]["late_arrivals"]
         res.rejected["supervisor"] = {"rejected": got, "sent": sup_sent}
         res.check(got >= 0.95 * sup_sent, f"supervisor counted {got} of {sup_sent} sent")
     if replay:

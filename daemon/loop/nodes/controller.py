@@ -13,7 +13,7 @@ from daemon.loop.steps import ControllerStep
 from messages.codes import RigFlags
 from messages.definitions import ControllerOutput, Message, NumericalOutput, RigOutput
 from messages.keys import CONTROLLER, Keys
-from messages.wire import Decoded, Decoder
+from messages.wire import Decoded
 
 if TYPE_CHECKING:
     from daemon.config.root import RthsConfig
@@ -36,23 +36,18 @@ class ControllerNode(LoopNode):
         super().__init__(cfg)
         self.numerics: ControllerStep | None = None
         self._meas: tuple[int, float] = (-1, math.nan)
-        self._rig_decoder: Decoder | None = None
 
     def input_key(self, keys: Keys) -> str:
         return keys.numerical_out
 
-    def side_inputs(self, keys: Keys) -> list[tuple[str, Callable[[bytes], None]]]:
-        self._rig_decoder = Decoder(keys.run_id, (RigOutput,))
-        return [(keys.rig_out, self._on_rig)]
+    def side_inputs(self, keys: Keys) -> list[tuple[str, type[Message], Callable[[Decoded], None]]]:
+        return [(keys.rig_out, RigOutput, self._on_rig)]
 
-    def _on_rig(self, data: bytes) -> None:
+    def _on_rig(self, res: Decoded) -> None:
         # Zenoh's thread: keep the latest measurement; the step observes it
-        dec = self._rig_decoder
-        res = dec.decode(data) if dec is not None else None
-        if isinstance(res, Decoded):
-            m: RigOutput = res.msg  # type: ignore[assignment]
-            fresh = not m.flags & RigFlags.HELD  # HELD: the rig had no new measurement
-            self._meas = (res.header.step, m.stroke if fresh else math.nan)
+        m: RigOutput = res.msg  # type: ignore[assignment]
+        fresh = not m.flags & RigFlags.HELD  # HELD: the rig had no new measurement
+        self._meas = (res.header.step, m.stroke if fresh else math.nan)
 
     def on_configure(self) -> None:
         self.numerics = ControllerStep(self.cfg)

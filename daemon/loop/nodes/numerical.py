@@ -1,4 +1,4 @@
-"""The numerical node: on Tick(k) (carrying F_ss(k−1)) it steps the numerical substructure."""
+"""The numerical node: the run's clock; at slot k it steps the numerical substructure."""
 
 from __future__ import annotations
 
@@ -6,9 +6,10 @@ import time
 from typing import TYPE_CHECKING, Any
 
 from daemon.lifecycle import ReturnType
-from daemon.loop.node import LoopNode, check_finite
+from daemon.loop.node import ClockInput, LoopNode, check_finite
+from daemon.loop.policy import ForceHold
 from daemon.loop.steps import LstmBackend, NumericalStep, PhysicsBackend, numerical_backend
-from messages.definitions import Message, NumericalOutput, Tick
+from messages.definitions import Message, NumericalOutput, RigOutput
 from messages.keys import NUMERICAL, Keys
 
 if TYPE_CHECKING:
@@ -18,35 +19,59 @@ __all__ = ["NumericalNode"]
 
 
 class NumericalNode(LoopNode):
-    """y(k) = [u_ss, a_body, v_body, v_bogie] and r(k) from the force the supervisor decided."""
+    """y(k) = [u_ss, a_body, v_body, v_bogie] and r(k), on the run's clock.
+
+    Step k starts at slot k of the grid the supervisor's START set off. It integrates with
+    F_ss(k−1) if RigOutput(k−1) came by its deadline, else with the last good force held
+    (:class:`~daemon.loop.policy.ForceHold`); NumericalOutput(k) says which, and when the force
+    came, so the supervisor records and judges every step. The run ends after
+    ``loop.duration_s`` (or at the end of the route): the node then deactivates itself.
+    """
 
     NAME = NUMERICAL
-    INPUT = Tick
+    INPUT = RigOutput
+    CLOCKED = True
 
     def __init__(self, cfg: RthsConfig) -> None:
         super().__init__(cfg)
         self.numerics: NumericalStep | None = None
+        self.hold = ForceHold()
+        self.n_steps = 0
 
     def input_key(self, keys: Keys) -> str:
-        return keys.tick
+        return keys.rig_out
 
     def on_configure(self) -> None:
         self.numerics = NumericalStep(numerical_backend(self.cfg))
+        planned = max(1, round(self.cfg.loop.duration_s / self.cfg.step_dt))
+        self.n_steps = min(planned, self.numerics.n_steps)
 
     def on_activate(self) -> None:
         assert self.numerics is not None
         self.numerics.reset()
+        self.hold = ForceHold()
 
-    def step(self, k: int, msg: Message, t_in_ns: int) -> tuple[ReturnType, Message | None]:
+    def tick(self, k: int, clock: ClockInput) -> tuple[ReturnType, Message | None]:
         num = self.numerics
         assert num is not None
-        f_ss = msg.f_ss  # type: ignore[attr-defined]
+        t0 = time.monotonic_ns()
+        got = clock.msg
+        if got is not None:
+            f_ss = self.hold.update(got.f_ss)  # type: ignore[attr-defined]
+        elif k == 0:
+            f_ss = self.hold.value  # F_ss(−1) = 0: nothing is late yet
+        else:
+            f_ss = self.hold.update(None)
         vals = num.step(k, f_ss)
         check_finite(vals, "the numerical substructure")
         u, a, vb, vg, r = vals
-        us = (time.monotonic_ns() - t_in_ns) / 1e3
-        rc = ReturnType.DEACTIVATE if k + 1 >= num.n_steps else ReturnType.OK
-        return rc, NumericalOutput(u, a, vb, vg, r, f_ss, us)
+        us = (time.monotonic_ns() - t0) / 1e3
+        out = NumericalOutput(
+            u, a, vb, vg, r, f_ss, us, clock.wake_late_us, clock.latency_us, clock.slot_ns,
+            int(clock.late), clock.skipped,
+        )  # fmt: skip
+        rc = ReturnType.DEACTIVATE if k + 1 >= self.n_steps else ReturnType.OK
+        return rc, out
 
     def manifest(self) -> dict[str, Any]:
         num = self.numerics

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from messages.definitions import ControllerOutput, Event, NumericalOutput, RigOutput, Status, Tick
+from messages.definitions import ControllerOutput, Event, NumericalOutput, RigOutput, Status
 from messages.wire import Decoder, Rejection, RejectReason
 from tests.support.fault_injection import (
     MALFORMED_KINDS,
@@ -43,7 +43,7 @@ EXPECTED_REASON = {
 }
 
 
-@pytest.mark.parametrize("cls", [Tick, NumericalOutput, ControllerOutput, RigOutput, Event, Status])
+@pytest.mark.parametrize("cls", [NumericalOutput, ControllerOutput, RigOutput, Event, Status])
 @pytest.mark.parametrize("kind", MALFORMED_KINDS)
 def test_every_flood_payload_is_rejected_for_its_reason(cls: type, kind: str) -> None:
     """A node decodes its input for exactly the step it expects: each payload fails one check."""

@@ -23,7 +23,7 @@ from daemon.config.root import RthsConfig, config_from_mapping
 from daemon.log.reader import LogReader
 from daemon.transport.security import listening_sockets
 from daemon.transport.session import resolve_listen
-from messages.definitions import Tick
+from messages.definitions import RigOutput
 from messages.wire import Decoded, Decoder, Encoder, RejectReason, run_tag
 from tests.support.fault_injection import RunWatch, fault_config, node_pids
 
@@ -86,10 +86,10 @@ def test_two_benches_on_one_network_do_not_cross(
             for node, pid in node_pids(rid).items():
                 socks = listening_sockets(pid)
                 assert socks and all(s.loopback for s in socks), (rid, node, socks)
-        # run B's ticks forced onto run A's tick key, at 600 Hz for 1 s
-        tick_a = f"rths/{runs['a']}/tick"
-        assert wa.wait_links([tick_a])
-        pub = wa.flood_session.declare_publisher(tick_a)
+        # run B's forces forced onto run A's force key (its clock's input), at 600 Hz for 1 s
+        force_a = f"rths/{runs['a']}/out/rig"
+        assert wa.wait_links([force_a])
+        pub = wa.flood_session.declare_publisher(force_a)
         enc_b = Encoder(runs["b"])
         sent = 0
         t0 = nxt = time.monotonic()
@@ -97,7 +97,8 @@ def test_two_benches_on_one_network_do_not_cross(
             if now < nxt:
                 time.sleep(nxt - now)
             nxt += 1 / 600
-            pub.put(enc_b.encode(Tick(1.0, 123.0), wa.step("out/numerical") + 1))
+            forged = RigOutput(123.0, 0.5, 0.5, 1e-3, 0.0, 10.0, 0)
+            pub.put(enc_b.encode(forged, wa.step("out/numerical")))
             sent += 1
         rate = sent / (time.monotonic() - t0)
         outs = {n: p.communicate(timeout=90) for n, p in procs.items()}
