@@ -117,7 +117,7 @@ def export_cmd(
         typer.Option(
             "--format",
             "-f",
-            help="csv or parquet (pyarrow, the 'export' extra).",
+            help="csv, parquet (pyarrow, the 'export' extra) or mat (MATLAB / GNU Octave).",
             show_default="from OUT's suffix",
         ),
     ] = None,
@@ -127,13 +127,17 @@ def export_cmd(
     force: Annotated[bool, typer.Option("--force", help="Replace OUT if it exists.")] = False,
     as_json: JsonOption = False,
 ) -> None:
-    """Export a log's records to CSV or Parquet, with topic and time-range filters.
+    """Export a log's records to CSV, Parquet or MATLAB, with topic and time-range filters.
 
     One row per message, one column per record field (SI units, as the log's JSON schemas
     say; log_time_ns is the MCAP log time); the step records by default. With several topics a
     'topic' column says which record each row is, and a field a record lacks is empty. CSV
+    puts each column's unit in its header name, as in "u_ss [m]" and "lat_step_us [us]",
     writes booleans as 1/0 and missing values as empty cells; Parquet keeps the types, with
-    nulls, in zstd row groups of 65536 rows.
+    nulls and each field's unit in its metadata, in zstd row groups of 65536 rows. A .mat file
+    (MATLAB, GNU Octave) holds one struct per topic (step, event, status) of column vectors,
+    with step.units and step.description, plus the run's config and meta (run id, versions,
+    result) as structs; it is built in memory (about 8 bytes per value).
     """
     f = _format_of(fmt, out)
     with quiet_reader():

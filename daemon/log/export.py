@@ -1,14 +1,27 @@
-"""Export an rths log's records to CSV or Parquet, streaming, with topic and time filters.
+"""Export an rths log's records to CSV, Parquet or MATLAB, with topic and time filters.
 
-One table: a row per message, a column per record field (:data:`daemon.log.columns.FIELDS`:
-types and units from :mod:`messages.records`), plus ``log_time_ns`` (the MCAP log time,
-wall-clock ns) and, when several topics are exported together, ``topic``. A field a record
-leaves out (a missed step has no rig values) is an empty cell in CSV and a null in Parquet.
+CSV and Parquet: one table, a row per message, a column per record field
+(:data:`daemon.log.columns.FIELDS`: types and units from :mod:`messages.records`), plus
+``log_time_ns`` (the MCAP log time, wall-clock ns) and, when several topics are exported
+together, ``topic``. A field a record leaves out (a missed step has no rig values) is an empty
+cell in CSV and a null in Parquet. The CSV header carries each column's unit in its name,
+``u_ss [m]`` (:func:`csv_header`; a second header row of units would make most CSV readers
+take every column for text); Parquet keeps the plain names, typed, with ``unit`` and
+``description`` in each field's metadata.
 
-Both writers hold one batch of rows at a time: CSV is written row by row through a buffered
-file, Parquet in row groups of ``row_group`` rows with :class:`pyarrow.parquet.ParquetWriter`
-(pyarrow is the optional ``export`` extra). The output appears only when complete (a
-temporary file renamed at the end).
+MATLAB (``.mat``, format 5, zlib-compressed, through :func:`scipy.io.savemat`): one struct per
+topic, named after it (``step``, ``event``, ``status``), holding a column vector per field
+(:func:`mat_columns`), ``log_time_ns``, and the structs ``units`` and ``description``
+(``step.units.u_ss = 'm'``); ``config``, the run's configuration (its ``config.json``
+attachment) and ``meta``, the run's provenance (the log's ``rths.*`` metadata: run id, start
+time, versions, machine, result; and the export's own ``source``), as structs.
+
+CSV and Parquet hold one batch of rows at a time: CSV is written row by row through a
+buffered file, Parquet in row groups of ``row_group`` rows with
+:class:`pyarrow.parquet.ParquetWriter` (pyarrow is the optional ``export`` extra). A ``.mat``
+file is written whole, so the MATLAB export collects every column first: about 8 bytes per
+value (36 columns × 300 000 steps ≈ 90 MB, twice that while the chunks are joined). The
+output appears only when complete (a temporary file renamed at the end).
 """
 
 from __future__ import annotations
@@ -26,9 +39,21 @@ from daemon.log.columns import FieldInfo, topic_fields
 from daemon.log.reader import LogReader, UnknownTopicError
 from messages.records import RECORD_CLASSES, STEP_TOPIC
 
-__all__ = ["FORMATS", "ExportDependencyError", "ExportReport", "export_columns", "export_log"]
+__all__ = [
+    "FORMATS",
+    "LOG_TIME",
+    "ExportDependencyError",
+    "ExportReport",
+    "csv_header",
+    "export_columns",
+    "export_log",
+]
 
-FORMATS: tuple[str, ...] = ("csv", "parquet")
+FORMATS: tuple[str, ...] = ("csv", "parquet", "mat")
+LOG_TIME = FieldInfo(
+    "log_time_ns", "int", "ns", "MCAP log time of the message (wall clock, time.time_ns())", False
+)
+"""The column every export adds: when the message was logged."""
 _ROW_GROUP = 65_536
 _ARROW_BATCH = 4096  # rows turned from Python values into Arrow columns at a time
 
@@ -52,6 +77,9 @@ class ExportReport:
     rows: int
     rows_by_topic: dict[str, int]
     columns: list[str]
+    """Field names (a CSV header adds each one's unit, :func:`csv_header`)."""
+    units: dict[str, str]
+    """Unit of each column that has one (SI; ``us`` = µs, ``ns``)."""
     bytes: int
 
     def as_dict(self) -> dict[str, Any]:
@@ -62,8 +90,14 @@ class ExportReport:
 def export_columns(topics: Sequence[str]) -> tuple[list[str], dict[str, FieldInfo]]:
     """The column names of an export of ``topics`` and the record fields among them."""
     info = topic_fields(topics)
-    head = ["topic", "log_time_ns"] if len(topics) > 1 else ["log_time_ns"]
+    head = ["topic", LOG_TIME.name] if len(topics) > 1 else [LOG_TIME.name]
     return head + list(info), info
+
+
+def csv_header(name: str, unit: str) -> str:
+    """A CSV column's header: the field name with its unit in brackets, ``u_ss [m]``
+    (the name alone for a field without unit)."""
+    return f"{name} [{unit}]" if unit else name
 
 
 def _import_pyarrow() -> tuple[Any, Any]:
@@ -114,6 +148,10 @@ def export_log(
         An unknown format or topic, a foreign topic, an existing ``out``, a missing folder.
     ExportDependencyError
         Parquet without pyarrow.
+
+    Notes
+    -----
+    ``"mat"`` writes one struct per topic (module docstring) and ignores ``row_group``.
     """
     if fmt not in FORMATS:
         raise InputError(f"unknown export format {fmt!r}; choose one of {', '.join(FORMATS)}")
@@ -133,13 +171,20 @@ def export_log(
         raise InputError(f"row group must hold at least 1 row, got {row_group}")
     pa_pq = _import_pyarrow() if fmt == "parquet" else None
     counts = dict.fromkeys(chosen, 0)
-    rows = _rows(reader, chosen, info, counts, start_ns, end_ns, progress, fmt == "csv")
+    units = {LOG_TIME.name: LOG_TIME.unit} | {n: f.unit for n, f in info.items() if f.unit}
     tmp = target.with_name(f".{target.name}.tmp")
     try:
-        if pa_pq is None:
-            _write_csv(tmp, columns, rows)
+        if fmt == "mat":
+            from daemon.log.matlab import write_mat
+
+            write_mat(tmp, reader, chosen, counts, start_ns, end_ns, progress)
         else:
-            _write_parquet(tmp, columns, info, rows, row_group, *pa_pq)
+            rows = _rows(reader, chosen, info, counts, start_ns, end_ns, progress, fmt == "csv")
+            if pa_pq is None:
+                header = [csv_header(c, units.get(c, "")) for c in columns]
+                _write_csv(tmp, header, rows)
+            else:
+                _write_parquet(tmp, columns, info, rows, row_group, *pa_pq)
         os.replace(tmp, target)
     finally:
         tmp.unlink(missing_ok=True)
@@ -149,6 +194,7 @@ def export_log(
         rows=sum(counts.values()),
         rows_by_topic=counts,
         columns=columns,
+        units=units,
         bytes=target.stat().st_size,
     )
 
@@ -212,14 +258,18 @@ def _write_parquet(
     pa: Any,
     pq: Any,
 ) -> None:
-    types = {"topic": pa.string(), "log_time_ns": pa.int64()}
+    types = {"topic": pa.string(), LOG_TIME.name: pa.int64()}
     types |= {n: _arrow_type(pa, f.kind) for n, f in info.items()}
-    meta = {n: f"{f.unit}; {f.doc}" if f.unit else f.doc for n, f in info.items()}
+    fields_info = {LOG_TIME.name: LOG_TIME, **info}
+
+    def field_meta(c: str) -> dict[str, str] | None:
+        f = fields_info.get(c)
+        if f is None:
+            return None
+        return {"description": f"{f.unit}; {f.doc}" if f.unit else f.doc, "unit": f.unit}
+
     schema = pa.schema(
-        [
-            pa.field(c, types[c], metadata={"description": meta[c]} if c in meta else None)
-            for c in columns
-        ],
+        [pa.field(c, types[c], metadata=field_meta(c)) for c in columns],
         metadata={"producer": "rths export"},
     )
     with pq.ParquetWriter(str(path), schema, compression="zstd") as writer:

@@ -53,6 +53,19 @@ def test_export_csv_and_parquet(make_log, tmp_path: Path, capsys) -> None:
     assert main(["export", str(log), "-o", str(tmp_path / "x.dat"), "-f", "parquet"]) == 0
 
 
+def test_export_mat_from_the_suffix_or_the_option(make_log, tmp_path: Path, capsys) -> None:
+    from scipy.io import loadmat
+
+    log = make_log(300)
+    assert main(["export", str(log), "-o", str(tmp_path / "run.mat"), "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["format"] == "mat" and d["rows"] == 300 and d["units"]["u_ss"] == "m"
+    assert main(["export", str(log), "-o", str(tmp_path / "run.bin"), "-f", "MAT"]) == 0
+    a, b = loadmat(tmp_path / "run.mat"), loadmat(tmp_path / "run.bin")
+    assert (a["step"][0, 0]["u_ss"] == b["step"][0, 0]["u_ss"]).all()
+    assert a["step"][0, 0]["u_ss"].shape == (300, 1)
+
+
 def test_bad_input_exits_2(make_log, bad_logs, tmp_path: Path, capsys, monkeypatch) -> None:
     log = make_log(200)
     out = str(tmp_path / "o.csv")

@@ -19,9 +19,15 @@ from daemon.log.reader import LogReader, UnknownTopicError
 from messages.records import EVENT_TOPIC, STATUS_TOPIC, STEP_TOPIC
 
 
-def _csv(path: Path) -> list[dict[str, str]]:
+def _header(path: Path) -> list[str]:
     with path.open(newline="") as f:
-        return list(csv.DictReader(f))
+        return next(csv.reader(f))
+
+
+def _csv(path: Path) -> list[dict[str, str]]:
+    """The rows keyed by field name (the header's units left out)."""
+    with path.open(newline="") as f:
+        return [{k.partition(" [")[0]: v for k, v in row.items()} for row in csv.DictReader(f)]
 
 
 def test_csv_equals_the_records(make_log, tmp_path: Path) -> None:
@@ -31,6 +37,10 @@ def test_csv_equals_the_records(make_log, tmp_path: Path) -> None:
     rows = _csv(tmp_path / "s.csv")
     assert rep.rows == len(rows) == 600 and rep.rows_by_topic == {STEP_TOPIC: 600}
     assert list(rows[0]) == ["log_time_ns", *STEP_FIELDS] == rep.columns
+    head = _header(tmp_path / "s.csv")
+    assert head[:4] == ["log_time_ns [ns]", "step", "t [s]", "tick_ns [ns]"]
+    assert "u_ss [m]" in head and "a_body [m/s^2]" in head and "deadline_miss" in head
+    assert rep.units["u_ss"] == "m" and "step" not in rep.units
     for (m, rec), row in zip(reader.records([STEP_TOPIC]), rows, strict=True):
         d = json.loads(m.data)
         assert int(row["log_time_ns"]) == m.log_time
@@ -54,6 +64,8 @@ def test_parquet_types_nulls_and_row_groups(make_log, tmp_path: Path) -> None:
     assert sch.field("step").type == pa.int64() and sch.field("tick_ns").type == pa.int64()
     assert sch.field("deadline_miss").type == pa.bool_() and sch.field("u_ss").type == pa.float64()
     assert b"measured front secondary damper force" in sch.field("f_ss").metadata[b"description"]
+    assert sch.field("f_ss").metadata[b"unit"] == b"N"
+    assert sch.field("log_time_ns").metadata[b"unit"] == b"ns"
     assert t.column("f_ss").null_count == 1 and t.column("f_ss")[3].as_py() is None
     rows = _csv(tmp_path / "s.csv")
     col = t.to_pydict()
