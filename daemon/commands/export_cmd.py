@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from rich.table import Table
@@ -13,20 +13,26 @@ from daemon.commands.console import console, err_console
 from daemon.commands.logs_cmd import LogArg, progress_bar, quiet_reader
 from daemon.commands.options import JsonOption
 from daemon.errors import InputError
-from daemon.log.columns import time_window
+from daemon.log.columns import sim_time_window
 from daemon.log.export import FORMATS, export_log
-from daemon.log.plot import plot_log
+from daemon.log.plot import PLOT_FORMATS, plot_log
 from daemon.log.reader import LogReader
 
 __all__ = ["EndOption", "StartOption", "TopicsOption", "register", "split_topics"]
 
 StartOption = Annotated[
     float | None,
-    typer.Option("--start", help="Start of the time range: seconds after the log's first message."),
+    typer.Option(
+        "--start",
+        help="Start of the time range: simulation time t of the steps (s from the run's start).",
+    ),
 ]
 EndOption = Annotated[
     float | None,
-    typer.Option("--end", help="End of the time range: seconds after the log's first message."),
+    typer.Option(
+        "--end",
+        help="End of the time range: simulation time t of the steps (s from the run's start).",
+    ),
 ]
 TopicsOption = Annotated[
     list[str] | None,
@@ -50,33 +56,56 @@ def _warn(messages: list[str]) -> None:
         err_console.print(f"[yellow]warning:[/] {m}", highlight=False)
 
 
+def _window(reader: LogReader, start: float | None, end: float | None, quiet: bool) -> Any:
+    """The log_time range of the steps with t in [start, end] (a pass up to ``end``)."""
+    if start is None and end is None:
+        return None, None
+    with progress_bar(reader.file_size, "finding the time range", quiet) as progress:
+        return sim_time_window(reader, start, end, progress)
+
+
 def plot_cmd(
     log: LogArg,
-    out: Annotated[Path, typer.Option("--out", "-o", help="Folder for the PNGs (created).")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Folder for the figures (created).")],
     start: StartOption = None,
     end: EndOption = None,
     points: Annotated[
         int,
         typer.Option("--points", min=100, max=200_000, help="Min/max buckets per time series (-)."),
     ] = 2000,
+    fmt: Annotated[
+        str,
+        typer.Option(
+            "--format", "-f", help="png (raster, at --dpi), pdf or svg (vector: for papers)."
+        ),
+    ] = "png",
+    dpi: Annotated[
+        int,
+        typer.Option("--dpi", min=10, max=2400, help="Resolution of PNG figures (dots per inch)."),
+    ] = 200,
     as_json: JsonOption = False,
 ) -> None:
-    """Draw a log's figures as PNGs: tracking, force, body motion, damper loops, ATS, latency.
+    """Draw a log's figures as PNG, PDF or SVG: tracking, force, body, damper loops, ATS, latency.
 
-    In OUT: u_ss command vs measured displacement (tracking.png), F_ss (force.png), body
-    acceleration and velocity (body.png), the damper's force–displacement and force–velocity
-    loops (damper_loops.png), the ATS coefficients over time (ats.png) and the step-latency
-    histogram with the deadline marked (latency.png). Long logs are reduced while they are
-    read (each plotted pair of points is the min and max of a bucket of steps, so no peak is
-    lost); memory does not grow with the log.
+    In OUT, each as NAME.FORMAT: u_ss target (solid), ATS command (dash-dot) and measured
+    displacement (dashed) in tracking, F_ss and the damper current in force, body acceleration
+    and velocity in body, the damper's force–displacement and force–velocity loops in
+    damper_loops, the ATS coefficients over time in ats, and the step-latency histogram with
+    the deadline marked in latency. The time axis and --start/--end are simulation time t (s).
+    Long logs are reduced while they are read: each series is one line through the min and
+    max of every bucket of steps, in time order, so no peak is lost and memory does not grow
+    with the log; a bucket with no value breaks the line.
     """
+    f = fmt.lower()
+    if f not in PLOT_FORMATS:
+        raise InputError(f"unknown --format {fmt!r}; choose one of {', '.join(PLOT_FORMATS)}")
     with quiet_reader():
         reader = LogReader(log)
-        start_ns, end_ns = time_window(reader, start, end)
+        start_ns, end_ns = _window(reader, start, end, as_json)
         with progress_bar(reader.file_size, "plotting", as_json) as progress:
             rep = plot_log(
-                reader, out, start_ns=start_ns, end_ns=end_ns, capacity=2 * (points // 2),
-                progress=progress,
+                reader, out, start_ns=start_ns, end_ns=end_ns, start_s=start, end_s=end,
+                capacity=2 * (points // 2), fmt=f, dpi=dpi, progress=progress,
             )  # fmt: skip
     if as_json:
         typer.echo(json.dumps(rep.as_dict(), indent=2))
@@ -142,7 +171,7 @@ def export_cmd(
     f = _format_of(fmt, out)
     with quiet_reader():
         reader = LogReader(log)
-        start_ns, end_ns = time_window(reader, start, end)
+        start_ns, end_ns = _window(reader, start, end, as_json)
         with progress_bar(reader.file_size, "exporting", as_json) as progress:
             rep = export_log(
                 reader, out, f, topics=split_topics(topics), start_ns=start_ns, end_ns=end_ns,

@@ -5,6 +5,10 @@
 the comparisons use it so a column's type is decided in one place. :func:`step_batches` reads
 the ``/rths/step`` channel in fixed-size batches of float64 columns (a missing value is NaN),
 so plotting, comparing and re-simulating a log of any length hold one batch at a time.
+
+Two kinds of time range: :func:`sim_time_window` selects by simulation time, the step records'
+``t`` (s from the run's start, what the figures' axes show; ``rths plot`` and ``rths export``),
+:func:`time_window` by wall time since the log's first message (``rths replay``'s playback).
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ __all__ = [
     "FieldInfo",
     "StepBatch",
     "check_step_fields",
+    "sim_time_window",
     "step_batches",
     "time_window",
     "topic_fields",
@@ -138,12 +143,7 @@ def time_window(
     """
     if start_s is None and end_s is None:
         return None, None
-    if start_s is not None and (start_s < 0 or not math.isfinite(start_s)):
-        raise TimeRangeError(f"start {start_s} s: must be a finite time ≥ 0 s from the log start")
-    if end_s is not None and not math.isfinite(end_s):
-        raise TimeRangeError(f"end {end_s} s: must be finite")
-    if start_s is not None and end_s is not None and end_s < start_s:
-        raise TimeRangeError(f"empty time range: end {end_s} s is before start {start_s} s")
+    _check_range(start_s, end_s, "the log start")
     span = reader.time_span()
     if span is None:
         raise TimeRangeError(f"{reader.path} holds no messages")
@@ -158,8 +158,65 @@ def time_window(
     return start_ns, end_ns
 
 
+def _check_range(start_s: float | None, end_s: float | None, origin: str) -> None:
+    if start_s is not None and (start_s < 0 or not math.isfinite(start_s)):
+        raise TimeRangeError(f"start {start_s} s: must be a finite time ≥ 0 s from {origin}")
+    if end_s is not None and not math.isfinite(end_s):
+        raise TimeRangeError(f"end {end_s} s: must be finite")
+    if start_s is not None and end_s is not None and end_s < start_s:
+        raise TimeRangeError(f"empty time range: end {end_s} s is before start {start_s} s")
+
+
 def _s(v: float | None, open_side: str) -> str:
     return open_side if v is None else f"{v:g}"
+
+
+def sim_time_window(
+    reader: LogReader,
+    start_s: float | None,
+    end_s: float | None,
+    progress: Callable[[int, int], None] | None = None,
+) -> tuple[int | None, int | None]:
+    """The inclusive ``log_time`` range (ns) of the step records whose simulation time ``t``
+    lies in [start_s, end_s] (s from the run's start); None leaves that side open, so the
+    events before the first step (or after the last) stay in an open-ended range.
+
+    One pass over the step records up to ``end_s`` (they are logged in step order).
+
+    Raises
+    ------
+    TimeRangeError
+        A negative or non-finite start, an end before the start, or a range that holds no step
+        (the message gives the run's first or last step time).
+    """
+    if start_s is None and end_s is None:
+        return None, None
+    _check_range(start_s, end_s, "the run's start")
+    lo = hi = None
+    t_first = t_last = None
+    loads = json.loads
+    for m in reader.messages([STEP_TOPIC], progress=progress):
+        t = loads(m.data)["t"]
+        t_first = t if t_first is None else t_first
+        t_last = t
+        if start_s is not None and t < start_s:
+            continue
+        if end_s is not None and t > end_s:
+            break
+        lo = m.log_time if lo is None else min(lo, m.log_time)
+        hi = m.log_time if hi is None else max(hi, m.log_time)
+    if lo is None or hi is None:
+        where = f"[{_s(start_s, 'start')}, {_s(end_s, 'end')}] s"
+        if t_first is None:
+            raise TimeRangeError(f"{reader.path} holds no step records")
+        if end_s is not None and t_last is not None and t_last > end_s:
+            raise TimeRangeError(
+                f"time range {where} is outside the log: its first step is at t = {t_first:g} s"
+            )
+        raise TimeRangeError(
+            f"time range {where} is outside the log: its last step is at t = {t_last:g} s"
+        )
+    return (None if start_s is None else lo), (None if end_s is None else hi)
 
 
 FloatArray = NDArray[np.float64]
@@ -201,6 +258,8 @@ def step_batches(
     *,
     start_ns: int | None = None,
     end_ns: int | None = None,
+    start_s: float | None = None,
+    end_s: float | None = None,
     batch: int = 4096,
     progress: Callable[[int, int], None] | None = None,
 ) -> Iterator[StepBatch]:
@@ -214,6 +273,9 @@ def step_batches(
         Step fields to return as columns (:func:`check_step_fields`).
     start_ns, end_ns
         Inclusive ``log_time`` range (wall-clock ns).
+    start_s, end_s
+        Inclusive range of the records' simulation time ``t`` (s); the read stops at the
+        first step after ``end_s``.
     batch
         Rows per batch (the last may be shorter).
     progress
@@ -225,8 +287,15 @@ def step_batches(
     steps: list[int] = []
     times: list[int] = []
     rows: list[list[Any]] = []
+    lo = -math.inf if start_s is None else start_s
+    hi = math.inf if end_s is None else end_s
     for m in reader.messages([STEP_TOPIC], start_ns, end_ns, progress=progress):
         d = loads(m.data)
+        t = d["t"]
+        if t < lo:
+            continue
+        if t > hi:
+            break
         get = d.get
         steps.append(d["step"])
         times.append(m.log_time)

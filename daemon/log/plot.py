@@ -1,21 +1,29 @@
-"""PNG figures of an rths log, drawn from one streaming pass with bounded memory.
+"""Figures of an rths log (PNG, PDF or SVG), drawn from one streaming pass with bounded memory.
 
 Time series are reduced by :class:`MinMaxDecimator`: the samples fall into at most
 ``capacity`` buckets of equal width and each bucket keeps its minimum and its maximum (with
 their times), the width doubling whenever the buckets fill up, so a peak is never lost and a
-one-hour log costs the same few hundred kB as a ten-second one. Hysteresis loops are drawn from
-:class:`StrideSampler` (every 2^j-th sample, j growing with the length) over the whole run,
-with the last :data:`LOOP_WINDOW` samples at full resolution on top. Latencies are counted in
-fixed 10 µs bins.
+one-hour log costs the same few hundred kB as a ten-second one. Each series is drawn as one
+line through every bucket's minimum and maximum in time order (:meth:`MinMaxDecimator.series`):
+at two or more vertices per pixel column a line renders as the solid envelope, and in PDF and
+SVG it stays one vector path. A bucket with no value (every step in it missing) breaks the
+line; a missing step among present ones within a bucket does not. Hysteresis loops are drawn
+from :class:`StrideSampler` (every 2^j-th sample, j growing with the length) over the whole
+run, with the last :data:`LOOP_WINDOW` samples at full resolution on top. Latencies are
+counted in fixed 10 µs bins. The time axis is the step records' simulation time ``t``.
 
-Figures (PNG, Agg canvas, no pyplot global state), each written atomically:
+Figures (:data:`FIGURES`, each ``<name>.<format>``; Agg/PDF/SVG canvas, no pyplot global
+state), each written atomically:
 
-- ``tracking.png``: target u_ss, ATS command u_c and measured x_m (mm), and x_m − u_ss;
-- ``force.png``: F_ss (kN) and the damper current (A);
-- ``body.png``: car-body acceleration (m/s²), body and bogie velocity (m/s);
-- ``damper_loops.png``: force–displacement and force–velocity loops of the damper;
-- ``ats.png``: the ATS coefficients a0, a1 (ms), a2 (ms²) over time;
-- ``latency.png``: histogram of the step latency with the deadline marked.
+- ``tracking``: target u_ss (solid), ATS command u_c (dash-dot) and measured x_m (dashed)
+  (mm), and x_m − u_ss;
+- ``force``: F_ss (kN) and the damper current (A);
+- ``body``: car-body acceleration (m/s²), body (solid) and bogie (dashed) velocity (m/s);
+- ``damper_loops``: force–displacement and force–velocity loops of the damper;
+- ``ats``: the ATS coefficients a0, a1 (ms), a2 (ms²) over time;
+- ``latency``: histogram of the step latency with the deadline marked.
+
+Each line carries its signal's name as its ``gid`` (an SVG group id: ``<g id="u_ss">``).
 """
 
 from __future__ import annotations
@@ -38,6 +46,7 @@ from daemon.log.reader import LogReader
 __all__ = [
     "FIGURES",
     "LOOP_WINDOW",
+    "PLOT_FORMATS",
     "LatencyCounts",
     "MinMaxDecimator",
     "PlotReport",
@@ -47,15 +56,10 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 
-FIGURES: tuple[str, ...] = (
-    "tracking.png",
-    "force.png",
-    "body.png",
-    "damper_loops.png",
-    "ats.png",
-    "latency.png",
-)
-"""The files :func:`plot_log` writes, in order."""
+FIGURES: tuple[str, ...] = ("tracking", "force", "body", "damper_loops", "ats", "latency")
+"""The figures :func:`plot_log` writes, in order (file ``<name>.<format>``)."""
+PLOT_FORMATS: tuple[str, ...] = ("png", "pdf", "svg")
+"""File formats of the figures: PNG (raster, at ``dpi``), PDF and SVG (vector)."""
 LOOP_WINDOW = 2500
 """Samples of the end of the run drawn at full resolution in the loops (5 s at 500 Hz)."""
 
@@ -91,7 +95,6 @@ class MinMaxDecimator:
         """Samples seen."""
         empty = np.empty((0, n_channels))
         self._tmin, self._vmin, self._tmax, self._vmax = empty, empty, empty, empty
-        self._tfirst = np.empty(0)  # time of each bucket's first sample
         self._pt = np.empty(0)
         self._pv = np.empty((0, n_channels))
 
@@ -117,7 +120,6 @@ class MinMaxDecimator:
         vb = v.reshape(nb, w, self.n)
         lo = np.where(np.isnan(vb), np.inf, vb)
         hi = np.where(np.isnan(vb), -np.inf, vb)
-        self._tfirst = np.concatenate([self._tfirst, t[::w][:nb]])
         i_lo = lo.argmin(axis=1)[:, None, :]
         i_hi = hi.argmax(axis=1)[:, None, :]
         self._tmin = np.concatenate([self._tmin, np.take_along_axis(tb, i_lo, 1)[:, 0]])
@@ -140,21 +142,11 @@ class MinMaxDecimator:
         tmin, vmin = pick(self._tmin, self._vmin, np.less)
         tmax, vmax = pick(self._tmax, self._vmax, np.greater)
         rest = slice(m, None)
-        self._tfirst = np.concatenate([self._tfirst[a], self._tfirst[rest]])
         self._tmin = np.concatenate([tmin, self._tmin[rest]])
         self._vmin = np.concatenate([vmin, self._vmin[rest]])
         self._tmax = np.concatenate([tmax, self._tmax[rest]])
         self._vmax = np.concatenate([vmax, self._vmax[rest]])
         self.width *= 2
-
-    def envelope(self, channel: int) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """(t, lo, hi) of one channel: each bucket's first time, minimum and maximum, then the
-        samples not yet in a bucket (lo = hi); NaN where a bucket has no value."""
-        return (
-            np.concatenate([self._tfirst, self._pt]),
-            np.concatenate([self._vmin[:, channel], self._pv[:, channel]]),
-            np.concatenate([self._vmax[:, channel], self._pv[:, channel]]),
-        )
 
     def series(self, channel: int) -> tuple[FloatArray, FloatArray]:
         """(t, v) of one channel: each bucket's min and max in time order, then the rest."""
@@ -272,8 +264,11 @@ def plot_log(
     *,
     start_ns: int | None = None,
     end_ns: int | None = None,
+    start_s: float | None = None,
+    end_s: float | None = None,
     capacity: int = 2000,
-    dpi: int = 110,
+    fmt: str = "png",
+    dpi: int = 200,
     progress: Callable[[int, int], None] | None = None,
 ) -> PlotReport:
     """Read the step records once and write :data:`FIGURES` into ``out_dir``.
@@ -283,22 +278,30 @@ def plot_log(
     reader
         An opened log.
     out_dir
-        Folder for the PNGs; created if absent.
+        Folder for the figures; created if absent.
     start_ns, end_ns
-        Inclusive ``log_time`` range (wall-clock ns).
+        Inclusive ``log_time`` range (wall-clock ns) to read.
+    start_s, end_s
+        Inclusive range of simulation time (the step records' ``t``, s) to draw.
     capacity
         Min/max buckets per time series (twice as many points are drawn at most).
+    fmt
+        ``png``, ``pdf`` or ``svg`` (:data:`PLOT_FORMATS`).
     dpi
-        Resolution of the PNGs (dots per inch).
+        Resolution of a PNG (dots per inch); in PDF and SVG it only sizes the markers.
     progress
         Called after each chunk with (bytes read, file size).
 
     Raises
     ------
     InputError
-        ``out_dir`` is a file, or the selection holds no step records.
+        ``out_dir`` is a file, an unknown format, or the selection holds no step records.
     """
     folder = Path(out_dir)
+    if fmt not in PLOT_FORMATS:
+        raise InputError(f"unknown figure format {fmt!r}; choose one of {', '.join(PLOT_FORMATS)}")
+    if dpi < 10:
+        raise InputError(f"dpi {dpi}: must be at least 10")
     if folder.exists() and not folder.is_dir():
         raise InputError(f"--out {folder} is a file, not a folder")
     series = MinMaxDecimator(len(_SERIES), capacity)
@@ -311,7 +314,10 @@ def plot_log(
     i_series = [_FIELDS.index(n) for n in _SERIES[:-1]]
     i_u, i_x = _FIELDS.index("u_ss"), _FIELDS.index("x_m")
     i_loops = [_FIELDS.index(n) for n in _LOOPS]
-    for b in step_batches(reader, _FIELDS, start_ns=start_ns, end_ns=end_ns, progress=progress):
+    for b in step_batches(
+        reader, _FIELDS, start_ns=start_ns, end_ns=end_ns, start_s=start_s, end_s=end_s,
+        progress=progress,
+    ):  # fmt: skip
         v = b.values
         t = v[:, 0]
         t_first = float(t[0]) if t_first is None else t_first
@@ -346,18 +352,18 @@ def plot_log(
         report.warnings.append(reader.truncation.describe())
     title = f"run {reader.run_id or '?'}"
     if series.width > 1:
-        title += f" (min/max of {series.width} steps per point)"
-    drawers = (
-        ("tracking.png", lambda fig: _tracking(fig, series)),
-        ("force.png", lambda fig: _force(fig, series)),
-        ("body.png", lambda fig: _body(fig, series)),
-        ("damper_loops.png", lambda fig: _loops(fig, loops, last)),
-        ("ats.png", lambda fig: _ats(fig, series)),
-        ("latency.png", lambda fig: _latency(fig, lat, deadline, misses)),
-    )
-    for name, draw in drawers:
-        path = folder / name
-        _save(path, draw, title, dpi)
+        title += f" (lines through the min and max of each {series.width} steps)"
+    drawers: dict[str, Callable[[Any], None]] = {
+        "tracking": lambda fig: _tracking(fig, series),
+        "force": lambda fig: _force(fig, series),
+        "body": lambda fig: _body(fig, series),
+        "damper_loops": lambda fig: _loops(fig, loops, last),
+        "ats": lambda fig: _ats(fig, series),
+        "latency": lambda fig: _latency(fig, lat, deadline, misses),
+    }
+    for name in FIGURES:
+        path = folder / f"{name}.{fmt}"
+        _save(path, drawers[name], title, fmt, dpi)
         report.files.append(str(path))
     return report
 
@@ -365,25 +371,13 @@ def plot_log(
 # -- figures ---------------------------------------------------------------------------------
 
 
-def _s(series: MinMaxDecimator, name: str, scale: float = 1.0) -> tuple[FloatArray, FloatArray]:
-    t, v = series.series(_SERIES.index(name))
-    return t, v * scale
-
-
 def _draw(ax: Any, series: MinMaxDecimator, name: str, scale: float = 1.0, **style: Any) -> bool:
-    """Every sample as a line, or, once decimated, the min–max band of each bucket (a band
-    renders in memory bounded by its outline, a zig-zag through the extremes does not)."""
-    if series.width == 1:
-        t, v = _s(series, name, scale)
-        if not _has(v):
-            return False
-        ax.plot(t, v, **{k: x for k, x in style.items() if k != "band_alpha"})
-        return True
-    t, lo, hi = series.envelope(_SERIES.index(name))
-    if not _has(lo):
+    """One line through the series' vertices (each sample, or each bucket's min and max in
+    time order); NaN (a bucket without value) breaks it. False if there is nothing to draw."""
+    t, v = series.series(_SERIES.index(name))
+    if not _has(v):
         return False
-    band = {k: style[k] for k in ("color", "label") if k in style}
-    ax.fill_between(t, lo * scale, hi * scale, lw=0, alpha=style.get("band_alpha", 0.6), **band)
+    ax.plot(t, v * scale, gid=name, **style)
     return True
 
 
@@ -399,9 +393,9 @@ def _tracking(fig: Any, series: MinMaxDecimator) -> None:
     ax, ax_e = fig.subplots(2, 1, sharex=True, height_ratios=[2, 1])
     drawn = False
     for name, label, style in (
-        ("u_ss", "target u_ss", {"color": "C0", "lw": 1.4, "band_alpha": 0.6}),
-        ("u_c", "command u_c (ATS)", {"color": "C1", "lw": 0.9, "alpha": 0.8, "band_alpha": 0.3}),
-        ("x_m", "measured x_m", {"color": "C2", "lw": 0.9, "ls": "--", "band_alpha": 0.3}),
+        ("u_ss", "target u_ss", {"color": "C0", "lw": 1.2, "ls": "-"}),
+        ("u_c", "command u_c (ATS)", {"color": "C1", "lw": 0.9, "ls": "-."}),
+        ("x_m", "measured x_m", {"color": "C2", "lw": 0.9, "ls": "--"}),
     ):
         drawn |= _draw(ax, series, name, 1e3, label=label, **style)
     if drawn:
@@ -435,8 +429,11 @@ def _body(fig: Any, series: MinMaxDecimator) -> None:
     ax_a.set_ylabel("a_body (m/s²)")
     ax_a.set_title("car body: vertical acceleration (centre of mass), velocities")
     drawn = False
-    for name, label, c in (("v_body", "v_body (front damper)", "C1"), ("v_bogie", "v_bogie", "C2")):
-        drawn |= _draw(ax_v, series, name, color=c, lw=0.9, label=label, band_alpha=0.45)
+    for name, label, c, ls in (
+        ("v_body", "v_body (front damper)", "C1", "-"),
+        ("v_bogie", "v_bogie", "C2", "--"),
+    ):
+        drawn |= _draw(ax_v, series, name, color=c, lw=0.9, ls=ls, label=label)
     if drawn:
         ax_v.legend(loc="upper right", fontsize=8)
     else:
@@ -517,17 +514,17 @@ def _latency(fig: Any, lat: LatencyCounts, deadline: float | None, misses: int) 
     ax.set_title("step latency")
 
 
-def _save(path: Path, draw: Callable[[Any], None], title: str, dpi: int) -> None:
+def _save(path: Path, draw: Callable[[Any], None], title: str, fmt: str, dpi: int) -> None:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(10.0, 6.0), layout="constrained")
-    FigureCanvasAgg(fig)
+    FigureCanvasAgg(fig)  # savefig picks the PDF or SVG canvas from the format
     draw(fig)
     fig.suptitle(title, fontsize=9, x=0.01, ha="left")
     tmp = path.with_name(f".{path.name}.tmp")
     try:
-        fig.savefig(tmp, format="png", dpi=dpi)
+        fig.savefig(tmp, format=fmt, dpi=dpi)
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)

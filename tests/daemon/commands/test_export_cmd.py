@@ -24,10 +24,16 @@ def test_plot_json_and_table(make_log, tmp_path: Path, capsys) -> None:
     assert main(["plot", str(log), "--out", str(out), "--json", "--start", "1", "--end", "2"]) == 0
     d = json.loads(capsys.readouterr().out)
     assert d["steps"] == 501 and d["deadline_us"] == pytest.approx(2000.0)
-    assert sorted(p.name for p in out.iterdir()) == sorted(FIGURES)
+    assert sorted(p.name for p in out.iterdir()) == sorted(f"{n}.png" for n in FIGURES)
     assert main(["plot", str(log), "-o", str(tmp_path / "b"), "--points", "100"]) == 0
     text = " ".join(capsys.readouterr().out.split())
     assert "latency.png" in text and "1500 steps" in text and "steps per bucket" in text
+    out = tmp_path / "pdf"
+    assert main(["plot", str(log), "-o", str(out), "-f", "pdf", "--dpi", "300", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert sorted(Path(f).name for f in d["files"]) == sorted(f"{n}.pdf" for n in FIGURES)
+    assert main(["plot", str(log), "-o", str(tmp_path / "c"), "--format", "svg"]) == 0
+    assert len(list((tmp_path / "c").glob("*.svg"))) == len(FIGURES)
 
 
 def test_export_csv_and_parquet(make_log, tmp_path: Path, capsys) -> None:
@@ -81,6 +87,15 @@ def test_bad_input_exits_2(make_log, bad_logs, tmp_path: Path, capsys, monkeypat
         (["plot", str(bad_logs["foreign"]), "-o", str(tmp_path / "p")], "not an rths log"),
         (["plot", str(log), "-o", str(tmp_path / "p"), "--end", "-5"], "outside the log"),
         (["plot", str(bad_logs["text"]), "-o", str(tmp_path / "p")], "not an MCAP file"),
+        (["plot", str(log), "-o", str(tmp_path / "p"), "-f", "gif"], "unknown --format 'gif'"),
+        (
+            ["plot", str(log), "-o", str(tmp_path / "p"), "--start", "0.5", "--end", "0.1"],
+            "end 0.1 s is before start 0.5 s",
+        ),
+        (
+            ["plot", str(log), "-o", str(tmp_path / "p"), "--start", "0.5"],
+            "its last step is at t = 0.398 s",
+        ),
     ]
     for argv, message in cases:
         assert main(argv) == 2, argv

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -13,6 +14,7 @@ from daemon.log.columns import (
     SIGNALS,
     TIMING,
     check_step_fields,
+    sim_time_window,
     step_batches,
     time_window,
     topic_fields,
@@ -79,3 +81,27 @@ def test_time_window(make_log) -> None:
         with pytest.raises(TimeRangeError, match=match):
             time_window(reader, *bad)
     assert hi - lo == 1_000_000_000  # the closing interlock event, at n·dt
+
+
+def test_sim_time_window_selects_by_the_steps_t(write_log, fake_steps) -> None:
+    from messages.records import EventRecord
+
+    steps = fake_steps(1000)[500:]  # the log starts at t = 1 s: sim time ≠ time since start
+    ev = EventRecord(0, "rig", "WARNING", "NONE", 0, "x", step=550)
+    reader = LogReader(write_log("late.mcap", steps, events=[ev]))
+    lo, hi = sim_time_window(reader, 1.0, 1.2)
+    got = [json.loads(m.data) for m in reader.messages(None, lo, hi)]
+    ks = [d["step"] for d in got if "t" in d]
+    assert ks == list(range(500, 601))  # t = 1.000 … 1.200 s
+    assert any(d.get("message") == "x" for d in got)  # the event inside the window
+    assert sim_time_window(reader, None, None) == (None, None)
+    lo, hi = sim_time_window(reader, 1.5, None)
+    assert hi is None and next(reader.steps(lo, hi)).step == 750
+    with pytest.raises(TimeRangeError, match="its first step is at t = 1 s"):
+        sim_time_window(reader, 0.0, 0.5)
+    with pytest.raises(TimeRangeError, match=r"its last step is at t = 1\.998 s"):
+        sim_time_window(reader, 2.5, None)
+    with pytest.raises(TimeRangeError, match="≥ 0 s from the run's start"):
+        sim_time_window(reader, -1.0, None)
+    batches = list(step_batches(reader, ("u_ss",), start_s=1.1, end_s=1.104))
+    assert [int(k) for b in batches for k in b.step] == [550, 551, 552]

@@ -47,13 +47,12 @@ def test_minmax_decimator_keeps_every_bucket_extreme() -> None:
     # bucket times are the times of the extremes
     i_max = ref.argmax(axis=1) + np.arange(ref.shape[0]) * w
     assert set(t[i_max]) <= set(ts)
-    # the band drawn once decimated: per bucket its first time, min and max
-    te, lo, hi = dec.envelope(0)
+    # each bucket's min and max in time order: the vertices of the line drawn
     nb = ref.shape[0]
-    np.testing.assert_array_equal(te[:nb], t[:full:w])
-    np.testing.assert_array_equal(lo[:nb], ref.min(1))
-    np.testing.assert_array_equal(hi[:nb], ref.max(1))
-    np.testing.assert_array_equal(lo[nb:], v[full:, 0])  # not yet in a bucket: as they are
+    pairs_t = ts[: 2 * nb].reshape(-1, 2)
+    assert (pairs_t[:, 0] <= pairs_t[:, 1]).all()
+    assert ((pairs_t >= t[:full:w, None]) & (pairs_t < t[:full:w, None] + w * 0.002)).all()
+    np.testing.assert_array_equal(vs[2 * nb :], v[full:, 0])  # not yet in a bucket: as they are
     _, s1 = dec.series(1)
     assert np.isnan(s1).any() and np.nanmax(s1) == np.nanmax(v[:, 1])
 
@@ -84,7 +83,7 @@ def test_latency_counts_quantiles() -> None:
 def test_plot_log_writes_every_figure(make_log, tmp_path: Path) -> None:
     reader = LogReader(make_log(3000, misses=frozenset({100, 2000})))
     rep = plot_log(reader, tmp_path / "figs", capacity=200)
-    assert [Path(f).name for f in rep.files] == list(FIGURES)
+    assert [Path(f).name for f in rep.files] == [f"{n}.png" for n in FIGURES]
     for f in rep.files:
         data = Path(f).read_bytes()
         assert data.startswith(PNG) and len(data) > 10_000
@@ -112,3 +111,57 @@ def test_plot_bad_requests(make_log, tmp_path: Path) -> None:
     with pytest.raises(InputError, match="no step records in the selection"):
         plot_log(reader, tmp_path / "f", start_ns=lo + 10**9 - 1, end_ns=lo + 10**9)
     assert not (tmp_path / "f").exists()
+
+
+def _svg_paths(svg: str, gid: str) -> list[str]:
+    """The ``d`` attributes of the paths in the SVG group ``gid`` (a line's gid)."""
+    import xml.etree.ElementTree as ET
+
+    ns = {"s": "http://www.w3.org/2000/svg"}
+    root = ET.fromstring(svg)
+    group = root.find(f".//s:g[@id='{gid}']", ns)
+    assert group is not None, f"no line {gid}"
+    return [e.get("d", "") for e in group.iterfind(".//s:path", ns)]
+
+
+def test_vector_figures_are_lines_not_images(make_log, tmp_path: Path) -> None:
+    reader = LogReader(make_log(6000))
+    rep = plot_log(reader, tmp_path / "pdf", capacity=400, fmt="pdf")
+    assert [Path(f).name for f in rep.files] == [f"{n}.pdf" for n in FIGURES]
+    assert rep.decimation == 16  # decimated: min/max vertices, not a band
+    for f in rep.files:
+        data = Path(f).read_bytes()
+        assert data.startswith(b"%PDF") and b"/Subtype /Image" not in data, f
+    rep = plot_log(reader, tmp_path / "svg", capacity=400, fmt="svg")
+    svg = (tmp_path / "svg" / "tracking.svg").read_text()
+    assert "<image" not in svg
+    for name in ("u_ss", "u_c", "x_m"):
+        (d,) = _svg_paths(svg, name)
+        assert d.count("M") == 1 and d.count("L") > 100  # one line (matplotlib simplifies it)
+    with pytest.raises(InputError, match="unknown figure format 'gif'"):
+        plot_log(reader, tmp_path / "gif", fmt="gif")
+
+
+def test_a_gap_breaks_the_line(write_log, fake_steps, tmp_path: Path) -> None:
+    import dataclasses
+
+    steps = fake_steps(4000)
+    for k in range(1000, 1400):  # no numerical output: wider than a bucket of 16
+        steps[k] = dataclasses.replace(steps[k], u_ss=None)
+    reader = LogReader(write_log("gap.mcap", steps))
+    plot_log(reader, tmp_path / "f", capacity=400, fmt="svg")
+    svg = (tmp_path / "f" / "tracking.svg").read_text()
+    (d,) = _svg_paths(svg, "u_ss")
+    assert d.count("M") == 2  # the line stops at the gap and starts again after it
+    (d,) = _svg_paths(svg, "x_m")
+    assert d.count("M") == 1
+
+
+def test_plot_range_is_simulation_time(make_log, tmp_path: Path) -> None:
+    reader = LogReader(make_log(1500))
+    rep = plot_log(reader, tmp_path / "f", start_s=1.0, end_s=2.0)
+    assert rep.steps == 501 and rep.duration_s == pytest.approx(1.0)
+    rep = plot_log(reader, tmp_path / "g", start_s=2.5, dpi=50)
+    assert rep.steps == 250
+    with pytest.raises(InputError, match="no step records in the selection"):
+        plot_log(reader, tmp_path / "h", start_s=10.0)
