@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -47,6 +47,7 @@ __all__ = [
     "Condition",
     "DatasetPhysics",
     "DeckShape",
+    "Stratum",
     "condition_profile",
     "dataset_conditions",
     "deck_temperature_shape",
@@ -146,8 +147,23 @@ def _split_counts(n: int, fractions: Sequence[float]) -> list[int]:
     return [int(c) for c in counts]
 
 
+class Stratum(Protocol):
+    """What the split needs of a condition (a :class:`Condition`, or an imported one's
+    description): its index, its temperature (the stratum) and its damper grade."""
+
+    @property
+    def index(self) -> int: ...
+    @property
+    def temperature_degc(self) -> float: ...
+    @property
+    def grade_index(self) -> int: ...
+
+
+_C = TypeVar("_C", bound=Stratum)
+
+
 def split_conditions(
-    conditions: Sequence[Condition],
+    conditions: Sequence[_C],
     fractions: Sequence[float] = (0.6, 0.2, 0.2),
     seed: int = 7,
 ) -> dict[str, list[int]]:
@@ -164,7 +180,8 @@ def split_conditions(
     Parameters
     ----------
     conditions
-        The conditions (their ``index``, ``temperature_degc`` and ``grade_index`` are used).
+        The conditions (their ``index``, ``temperature_degc`` and ``grade_index`` are used:
+        any :class:`Stratum`).
     fractions
         Train, validation and test fractions (-), non-negative, summing to 1.
     seed
@@ -183,7 +200,7 @@ def split_conditions(
     counts = dict(zip(SPLIT_NAMES, _split_counts(len(conditions), fractions), strict=True))
     rng = np.random.default_rng(seed)
     temps = sorted({c.temperature_degc for c in conditions})
-    pool: dict[float, list[Condition]] = {}
+    pool: dict[float, list[_C]] = {}
     for t in temps:
         members = [c for c in conditions if c.temperature_degc == t]
         pool[t] = [members[j] for j in rng.permutation(len(members))]

@@ -25,7 +25,8 @@ from daemon.config.root import load_config
 __all__ = ["dataset_summary", "register"]
 
 dataset_app = typer.Typer(
-    help="Build the LSTM's training dataset from the physics model, or describe one.",
+    help="Build the LSTM's training dataset from the physics model, import or export one, "
+    "or describe one.",
     no_args_is_help=True,
 )
 
@@ -228,6 +229,7 @@ def dataset_summary(path: Path, *, verify: bool = False) -> dict[str, Any]:
         "damper_grades": list(
             dict.fromkeys(c["damper_label"] for c in conds if "damper_label" in c)
         ),
+        "origin": m.get("origin"),
         "speed_kmh": m.get("config", {}).get("simulation", {}).get("speed_kmh"),
         "bridge": m.get("config", {}).get("bridge", {}).get("kind"),
         "statistics": m.get("statistics"),
@@ -256,6 +258,9 @@ def info(
     table.add_row("code version", str(s["code_version"]))
     if s["source"]:
         table.add_row("source commit", str(s["source"].get("commit")))
+    if s["origin"]:
+        files = ", ".join(s["origin"].get("files", []))
+        table.add_row("imported from", f"{s['origin'].get('format')}: {files}")
     sizes = ", ".join(f"{k} {v}" for k, v in s["split_sizes"].items())
     table.add_row(
         "conditions", f"{s['n_conditions']} ({sizes})" + (" [quick]" if s["quick"] else "")
@@ -271,9 +276,150 @@ def info(
     console.print(table)
     if s["statistics"]:
         console.print(_ranges_table("ranges", s["statistics"]))
-        console.print(_kinds_table(s["statistics"]))
+        if s["statistics"].get("f_ss_by_kind"):  # an imported dataset knows no law kinds
+            console.print(_kinds_table(s["statistics"]))
     else:
         err_console.print("(no statistics in this manifest)")
+
+
+@dataset_app.command("import")
+def import_cmd(
+    sources: Annotated[
+        list[Path],
+        typer.Argument(
+            help="A .csv file per condition or one long table with a condition column (or a "
+            "folder of .csv files), a .mat or a .npz file.",
+            show_default=False,
+        ),
+    ],
+    out: Annotated[
+        Path, typer.Option("--out", "-o", help="Dataset folder to write (absent or empty).")
+    ],
+    config: Annotated[
+        Path | None,
+        typer.Option(
+            "--config",
+            "-c",
+            help="Configuration (TOML or JSON) whose vehicle, bridge, contact and speed the data "
+            "came from; its dataset.split and split_seed split conditions given without one.",
+            show_default="bundled defaults",
+        ),
+    ] = None,
+    speed_kmh: Annotated[
+        float | None,
+        typer.Option(
+            "--speed-kmh", min=0.0, help="Train speed of the data (km/h).", show_default="config's"
+        ),
+    ] = None,
+    dt: Annotated[
+        float | None,
+        typer.Option(
+            "--dt",
+            min=0.0,
+            help="Step (s), for files without a time column or dt.",
+            show_default="time column, else the file's dt, else the config's output rate",
+        ),
+    ] = None,
+    shift_force: Annotated[
+        bool,
+        typer.Option(
+            "--shift-force",
+            help="The f_ss column is F_ss(k) at its row's time: move it one step later "
+            "(row k gets F_ss(k-1), 0 at k = 0), as the dataset's inputs are.",
+        ),
+    ] = False,
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="Replace a folder holding a different dataset.")
+    ] = False,
+    as_json: JsonOption = False,
+) -> None:
+    """Import another simulator's results as a dataset that rths train and evaluate read.
+
+    Per step: inputs f_ss (N, the force held over the step, F_ss(k-1)) and irregularity (m),
+    outputs u_ss (m), a_body (m/s²), v_body (m/s), v_bogie (m/s); optional time (s) or step,
+    and per condition optional condition, split (train, validation, test), temperature_degc
+    and damper. CSV headers may carry units, as in "u_ss [mm]" (scaled to SI; none means SI).
+    Without a split the conditions are split 6:2:2 stratified by temperature, as rths dataset
+    build does. The data's vehicle, bridge and speed are declared by --config and --speed-kmh
+    (bundled defaults otherwise): a model trained on the dataset runs in the loop under that
+    configuration only. Checked (shapes, NaN, units, time step) and hashed like a built dataset;
+    the manifest's origin names the source files and options. Nothing is written on an error.
+    """
+    from daemon.workflows.dataset_exchange import import_dataset
+
+    cfg = load_config(config)
+    res = import_dataset(
+        sources,
+        out,
+        cfg,
+        config_source=str(config) if config is not None else "bundled defaults",
+        speed_kmh=speed_kmh,
+        dt=dt,
+        shift_force=shift_force,
+        overwrite=overwrite,
+    )
+    if as_json:
+        typer.echo(json.dumps(res.as_dict(), indent=2))
+    else:
+        d = res.as_dict()
+        head = Table(title=f"dataset {res.path}" + ("" if res.written else " (already there)"))
+        head.add_column("item")
+        head.add_column("value")
+        head.add_row("imported from", f"{len(sources)} {res.format} source(s)")
+        sizes = ", ".join(f"{k} {v}" for k, v in d["split_sizes"].items())
+        head.add_row("conditions", f"{d['n_conditions']} ({sizes}; split {res.split_from})")
+        head.add_row(
+            "steps each",
+            f"{d['n_steps']} × {d['dt_s'] * 1e3:g} ms = {d['n_steps'] * d['dt_s']:.2f} s "
+            f"(dt from {res.dt_from})",
+        )
+        head.add_row(
+            "declared physics",
+            f"{d['bridge']} bridge, {d['speed_kmh']:g} km/h ({res.physics_from})",
+        )
+        head.add_row("content hash", d["content_hash"])
+        console.print(head)
+        console.print(_ranges_table("ranges", res.manifest["statistics"]))
+    for w in res.warnings:
+        err_console.print(f"warning: {w}", markup=False, highlight=False)
+
+
+@dataset_app.command("export")
+def export_cmd(
+    path: Annotated[Path, typer.Argument(help="Dataset folder.", show_default=False)],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output file.")],
+    fmt: Annotated[
+        str | None,
+        typer.Option(
+            "--format",
+            "-f",
+            help="csv (one long table), mat (MATLAB, GNU Octave) or npz (NumPy).",
+            show_default="from OUT's suffix",
+        ),
+    ] = None,
+    force: Annotated[bool, typer.Option("--force", help="Replace OUT if it exists.")] = False,
+    as_json: JsonOption = False,
+) -> None:
+    """Write a dataset as CSV, .mat or .npz, the layout rths dataset import reads back.
+
+    Every value as the dataset holds it (SI units, float64; CSV text reads back to the same
+    floats): per step time (s), f_ss (N), irregularity (m), u_ss (m), a_body (m/s²), v_body
+    (m/s), v_bogie (m/s); per condition its index, split, and temperature and damper label
+    where the dataset has them. CSV: one row per step of every condition, units in the header
+    names. .mat: one column per condition. Importing the file back gives the same content hash.
+    """
+    from daemon.workflows.dataset_exchange import export_dataset
+
+    res = export_dataset(path, out, fmt, overwrite=force)
+    if as_json:
+        typer.echo(json.dumps(res.as_dict(), indent=2))
+        return
+    console.print(
+        f"wrote {res.path} ({res.format}, {res.bytes / 1e6:.2f} MB): {res.n_conditions} "
+        f"conditions × {res.n_steps} steps of dataset {res.content_hash}",
+        markup=False,
+        highlight=False,
+    )
 
 
 def register(app: typer.Typer) -> None:

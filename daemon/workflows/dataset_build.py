@@ -58,9 +58,11 @@ __all__ = [
     "PHYSICS_SECTIONS",
     "BuildResult",
     "build_dataset",
+    "condition_ranges",
     "physics_of",
     "plan_batches",
     "quick_config",
+    "source_version",
     "summarise",
 ]
 
@@ -222,9 +224,12 @@ def _run_batches(
 
 
 def summarise(
-    inputs: np.ndarray, outputs: np.ndarray, conditions: Sequence[Condition]
+    inputs: np.ndarray, outputs: np.ndarray, kinds: Sequence[str | None]
 ) -> dict[str, Any]:
     """Ranges of a dataset's arrays: per output, per input, and F_ss per damper law kind.
+
+    ``kinds`` is each condition's damper law kind (``passive``, ``constant_current``,
+    ``skyhook``), None where unknown (an imported condition).
 
     Returns
     -------
@@ -249,24 +254,30 @@ def summarise(
         out["outputs"][name] = stats(outputs[:, :, j])
     out["f_ss"] = stats(inputs[:, :, 0])
     out["irregularity"] = stats(inputs[:, :, 1])
-    kinds: dict[str, dict[str, Any]] = {}
+    by_kind: dict[str, dict[str, Any]] = {}
     for kind in ("passive", "constant_current", "skyhook"):
-        rows = [c.index for c in conditions if c.law.kind == kind]
+        rows = [i for i, k in enumerate(kinds) if k == kind]
         if rows:
             f = inputs[rows, :, 0]
-            kinds[kind] = {"n": len(rows), "min": float(f.min()), "max": float(f.max())}
-    out["f_ss_by_kind"] = kinds
+            by_kind[kind] = {"n": len(rows), "min": float(f.min()), "max": float(f.max())}
+    out["f_ss_by_kind"] = by_kind
     return out
 
 
-def _condition_record(c: Condition, inputs: np.ndarray, outputs: np.ndarray) -> dict[str, Any]:
-    rec = c.describe()
-    rec["f_ss_min"] = float(inputs[:, 0].min())
-    rec["f_ss_max"] = float(inputs[:, 0].max())
-    rec["peak"] = {
-        name: float(np.abs(outputs[:, j]).max()) for j, name in enumerate(OUTPUT_FEATURES)
+def condition_ranges(inputs: np.ndarray, outputs: np.ndarray) -> dict[str, Any]:
+    """A condition's ``f_ss_min``/``f_ss_max`` (N) and ``peak`` |y| per output (SI), as its
+    manifest entry holds them (the peaks are the dataset's fingerprint)."""
+    return {
+        "f_ss_min": float(inputs[:, 0].min()),
+        "f_ss_max": float(inputs[:, 0].max()),
+        "peak": {
+            name: float(np.abs(outputs[:, j]).max()) for j, name in enumerate(OUTPUT_FEATURES)
+        },
     }
-    return rec
+
+
+def _condition_record(c: Condition, inputs: np.ndarray, outputs: np.ndarray) -> dict[str, Any]:
+    return c.describe() | condition_ranges(inputs, outputs)
 
 
 def _temperature_deck(physics: DatasetPhysics, shape: DeckShape | None) -> dict[str, Any]:
@@ -282,7 +293,7 @@ def _temperature_deck(physics: DatasetPhysics, shape: DeckShape | None) -> dict[
     return {"profile": physics.temperature.deck_profile, "mid_span_fall_per_degc_m": fall}
 
 
-def _source_version() -> dict[str, Any]:
+def source_version() -> dict[str, Any]:
     """The git commit of the source tree rths runs from, where it is a checkout."""
     root = Path(__file__).resolve().parent.parent
     try:
@@ -469,14 +480,14 @@ def build_dataset(
         raise RuntimeError("batches came back out of order")
     time_axis = results[0].time
     split = split_conditions(conditions, cfg.dataset.split, cfg.dataset.split_seed)
-    summary = summarise(inputs, outputs, conditions)
+    summary = summarise(inputs, outputs, [c.law.kind for c in conditions])
     records = [_condition_record(c, inputs[c.index], outputs[c.index]) for c in conditions]
     extra = {
         "generator": {
             "command": "rths dataset build",
             "quick": quick,
             "batch_size": batch_size,
-            "source": _source_version(),
+            "source": source_version(),
         },
         "grid": {
             "temperatures_degc": list(cfg.dataset.temperatures_degc),

@@ -157,3 +157,119 @@ def test_bad_options_and_folders_exit_2(tmp_path: Path, capsys: pytest.CaptureFi
     assert [p.name for p in junk.iterdir()] == ["notes.txt"]
     assert main(["dataset", "info", str(junk)]) == 2
     assert "not a dataset folder" in " ".join(capsys.readouterr().err.split())
+
+
+@pytest.mark.parametrize("fmt", ["csv", "mat", "npz"])
+def test_export_import_round_trip_keeps_the_hash(
+    quick_dir: tuple[Path, dict], tmp_path: Path, capsys: pytest.CaptureFixture[str], fmt: str
+) -> None:
+    out, m = quick_dir
+    f = tmp_path / f"quick.{fmt}"
+    assert main(["dataset", "export", str(out), "-o", str(f), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["content_hash"] == m["content_hash"]
+    cfg = tmp_path / "physics.json"  # the physics the data came from: the build's config
+    cfg.write_text(json.dumps(m["config"]))
+    back = tmp_path / "back"
+    args = ["dataset", "import", str(f), "--out", str(back), "-c", str(cfg), "--json"]
+    assert main(args) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["content_hash"] == m["content_hash"] and rep["warnings"] == []
+    assert rep["split_from"] == "given" and rep["physics_from"] == str(cfg)
+    imported = read_dataset(back).manifest
+    assert imported["config"] == m["config"]  # a model trained on it has the same physics tie
+    assert main(["dataset", "info", str(back), "--verify"]) == 0
+    text = " ".join(capsys.readouterr().out.split())
+    assert f"imported from │ {fmt}: quick.{fmt}" in text and "(verified)" in text
+
+
+def test_import_export_bad_input_exits_2(
+    quick_dir: tuple[Path, dict], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out, _ = quick_dir
+    (tmp_path / "x.csv").write_text("a,b\n1,2\n")
+    cases = [
+        (["dataset", "import", str(tmp_path / "x.csv"), "-o", str(tmp_path / "d")], "no column"),
+        (["dataset", "import", str(tmp_path / "no.mat"), "-o", str(tmp_path / "d")],
+         "no such file or folder"),
+        (["dataset", "export", str(out), "-o", str(tmp_path / "x.txt")], "choose one of csv"),
+        (["dataset", "export", str(tmp_path), "-o", str(tmp_path / "y.csv")], "not a dataset"),
+    ]  # fmt: skip
+    for argv, message in cases:
+        assert main(argv) == 2, argv
+        assert message in " ".join(capsys.readouterr().err.split()), argv
+    assert not (tmp_path / "d").exists()
+
+
+LOOP_TOML = """
+[bridge]
+kind = "simply_supported"
+
+[numerical]
+backend = "lstm"
+model = "{model}"
+
+[loop]
+abort_consecutive = 100000
+abort_ratio = 1.0
+safe_stop_ramp_s = 0.1
+startup_timeout_s = 60.0
+
+[lstm]
+hidden_size = 8
+chunk_length = 200
+batch_size = 4
+"""
+
+
+@pytest.mark.zenoh
+@pytest.mark.slow
+def test_a_model_trained_on_imported_data_runs_the_loop(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import subprocess
+    import sys
+
+    from daemon.log.reader import LogReader
+    from daemon.workflows.dataset_exchange import FEATURES
+    from substructures.lstm.synthetic import quarter_car_dataset
+
+    # another simulator's results: a long CSV table, on the simply supported bridge
+    ds = quarter_car_dataset(6, 600, seed=4)
+    rows = [
+        ",".join(map(repr, [i, k * 0.002, *ds.inputs[i, k].tolist(), *ds.outputs[i, k].tolist()]))
+        for i in range(6)
+        for k in range(600)
+    ]
+    src = tmp_path / "sim.csv"
+    src.write_text("condition,time [s]," + ",".join(FEATURES) + "\n" + "\n".join(rows) + "\n")
+    model = tmp_path / "model"
+    cfg = tmp_path / "run.toml"
+    cfg.write_text(LOOP_TOML.format(model=model))
+    data = tmp_path / "data"
+    assert main(["dataset", "import", str(src), "-o", str(data), "-c", str(cfg), "--json"]) == 0
+    capsys.readouterr()
+    args = ["train", "-d", str(data), "-o", str(model), "-c", str(cfg), "--epochs", "1"]
+    assert main([*args, "--threads", "1", "--json"]) == 0
+    capsys.readouterr()
+    meta = json.loads((model / "model.json").read_text())
+    assert meta["dataset"]["config"]["bridge"]["kind"] == "simply_supported"
+    log = tmp_path / "run.mcap"
+    run = [sys.executable, "-m", "daemon.cli", "run", "--json", "-c", str(cfg)]
+    proc = subprocess.run(
+        [*run, "--duration", "1", "--record", str(log)], capture_output=True, text=True,
+        timeout=180,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    reader = LogReader(log)
+    steps = list(reader.steps())
+    assert len(steps) == 500 and sum(s.u_ss is not None for s in steps) > 100
+    assert reader.config()["numerical"]["model"] == str(model)
+    # the same model under the bundled suspension bridge is refused before anything starts
+    other = tmp_path / "other.toml"
+    other.write_text(f'[numerical]\nbackend = "lstm"\nmodel = "{model}"\n')
+    proc = subprocess.run(
+        [*run[:-2], "-c", str(other), "--duration", "1", "--no-record"], capture_output=True,
+        text=True, timeout=120,
+    )  # fmt: skip
+    assert proc.returncode == 2
+    assert "bridge.kind" in proc.stderr + proc.stdout
