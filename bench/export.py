@@ -4,9 +4,10 @@ Usage: python bench/export.py [--minutes 60] [--small-minutes 1] [--only inspect
 
 Writes two logs in the recorder's format (``bench/logs.py``'s writer): ``--small-minutes`` and
 ``--minutes`` long (60 min = 1.8 M steps). Then, each in a fresh process so the peak RSS is its
-own, runs ``rths inspect``'s summary, ``rths export`` to CSV and to Parquet, ``rths plot`` and
-``rths diff`` of the log with itself, and reports steps per second and the peak RSS (MB).
-Memory flat in the log's length means the small and large peaks are about equal.
+own, runs ``rths inspect``'s summary, ``rths export`` to CSV, Parquet and MATLAB, ``rths plot``
+and ``rths diff`` of the log with itself, and reports steps per second and the peak RSS (MB).
+Memory flat in the log's length means the small and large peaks are about equal (the .mat
+export collects its columns, so its peak grows with the log).
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-TASKS = ("inspect", "csv", "parquet", "plot", "diff")
+TASKS = ("inspect", "csv", "parquet", "mat", "plot", "diff")
 
 _CHILD = """
 import json, resource, sys, time
@@ -38,7 +39,7 @@ t0 = time.perf_counter()
 if task == "inspect":
     from daemon.log.summary import summarize
     steps = summarize(r).steps
-elif task in ("csv", "parquet"):
+elif task in ("csv", "parquet", "mat"):
     from daemon.log.export import export_log
     out = tmp / ("out." + task)
     steps = export_log(r, out, task, overwrite=True).rows
@@ -52,7 +53,7 @@ else:
 dt = time.perf_counter() - t0
 rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 d = {{"steps": steps, "seconds": dt, "peak_rss_mb": rss / 1024, "start_rss_mb": base / 1024}}
-if task in ("csv", "parquet"):
+if task in ("csv", "parquet", "mat"):
     d["output_mb"] = out_mb
 print(json.dumps(d))
 """

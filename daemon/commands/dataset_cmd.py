@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 from rich.progress import (
     BarColumn,
+    DownloadColumn,
     Progress,
     TaskProgressColumn,
     TextColumn,
@@ -38,6 +41,18 @@ _UNITS = {
     "f_ss": ("kN", 1e-3),
     "irregularity": ("mm", 1e3),
 }
+
+
+@contextmanager
+def _progress(what: str, quiet: bool, unit_bytes: bool) -> Iterator[Callable[[int, int], None]]:
+    """A progress bar on stderr (none with --json), yielding its (done, total) callback."""
+    cols: list[Any] = [TextColumn("{task.description}"), BarColumn()]
+    cols += [DownloadColumn()] if unit_bytes else [TaskProgressColumn()]
+    with Progress(
+        *cols, TimeRemainingColumn(), console=err_console, transient=True, disable=quiet
+    ) as bar:
+        task = bar.add_task(what, total=None)
+        yield lambda done, total: bar.update(task, completed=done, total=total)
 
 
 def _default_workers() -> int:
@@ -338,7 +353,7 @@ def import_cmd(
     Per step: inputs f_ss (N, the force held over the step, F_ss(k-1)) and irregularity (m),
     outputs u_ss (m), a_body (m/s²), v_body (m/s), v_bogie (m/s); optional time (s) or step,
     and per condition optional condition, split (train, validation, test), temperature_degc
-    and damper. CSV headers may carry units, as in "u_ss [mm]" (scaled to SI; none means SI).
+    and damper. CSV headers may carry units, as in "u_ss \\[mm]" (scaled to SI; none: SI).
     Without a split the conditions are split 6:2:2 stratified by temperature, as rths dataset
     build does. The data's vehicle, bridge and speed are declared by --config and --speed-kmh
     (bundled defaults otherwise): a model trained on the dataset runs in the loop under that
@@ -348,16 +363,18 @@ def import_cmd(
     from daemon.workflows.dataset_exchange import import_dataset
 
     cfg = load_config(config)
-    res = import_dataset(
-        sources,
-        out,
-        cfg,
-        config_source=str(config) if config is not None else "bundled defaults",
-        speed_kmh=speed_kmh,
-        dt=dt,
-        shift_force=shift_force,
-        overwrite=overwrite,
-    )
+    with _progress("reading", as_json, unit_bytes=True) as progress:
+        res = import_dataset(
+            sources,
+            out,
+            cfg,
+            config_source=str(config) if config is not None else "bundled defaults",
+            speed_kmh=speed_kmh,
+            dt=dt,
+            shift_force=shift_force,
+            overwrite=overwrite,
+            progress=progress,
+        )
     if as_json:
         typer.echo(json.dumps(res.as_dict(), indent=2))
     else:
@@ -410,7 +427,8 @@ def export_cmd(
     """
     from daemon.workflows.dataset_exchange import export_dataset
 
-    res = export_dataset(path, out, fmt, overwrite=force)
+    with _progress("writing conditions", as_json, unit_bytes=False) as progress:
+        res = export_dataset(path, out, fmt, overwrite=force, progress=progress)
     if as_json:
         typer.echo(json.dumps(res.as_dict(), indent=2))
         return

@@ -161,7 +161,7 @@ def export_cmd(
     One row per message, one column per record field (SI units, as the log's JSON schemas
     say; log_time_ns is the MCAP log time); the step records by default. With several topics a
     'topic' column says which record each row is, and a field a record lacks is empty. CSV
-    puts each column's unit in its header name, as in "u_ss [m]" and "lat_step_us [us]",
+    puts each column's unit in its header name, as in "u_ss \\[m]" and "lat_step_us \\[us]",
     writes booleans as 1/0 and missing values as empty cells; Parquet keeps the types, with
     nulls and each field's unit in its metadata, in zstd row groups of 65536 rows. A .mat file
     (MATLAB, GNU Octave) holds one struct per topic (step, event, status) of column vectors,

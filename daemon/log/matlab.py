@@ -21,7 +21,7 @@ may leave it out; a boolean ``logical`` (``double`` 0/1/NaN if optional); text a
 (``status.by_reason``) a cell array of its JSON text.
 
 Memory: the columns of every row are collected, in chunks of typed arrays, before the file is
-written (format 5 has no appending); about 8 bytes per value.
+written (a variable is written whole: its size is in its header); about 8 bytes per value.
 """
 
 from __future__ import annotations

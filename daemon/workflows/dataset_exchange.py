@@ -53,7 +53,7 @@ import math
 import os
 import re
 from array import array
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -179,14 +179,32 @@ def _number(cell: str, source: str, line: int, column: str) -> float:
         raise InputError(f"{source}, line {line}, {column}: {cell!r} is not a number") from None
 
 
-def _read_csv(path: Path) -> _Source:
+Progress = Callable[[int, int], None]
+"""Called with (work done, total work): bytes of CSV read, or conditions written."""
+
+
+def _counted(f: Any, progress: Progress | None, base: int, total: int) -> Iterator[str]:
+    """The lines of ``f``, telling ``progress`` every ~1 MB of characters read."""
+    done = 0
+    mark = 1 << 20
+    for line in f:
+        done += len(line)
+        if progress is not None and done >= mark:
+            progress(base + done, total)
+            mark = done + (1 << 20)
+        yield line
+
+
+def _read_csv(
+    path: Path, progress: Progress | None = None, base: int = 0, total: int = 0
+) -> _Source:
     source = str(path)
     try:
         f = path.open(newline="", encoding="utf-8-sig")  # the BOM a spreadsheet may write
     except OSError as exc:
         raise InputError(f"cannot read {path}: {exc.strerror or exc}") from None
     with f:
-        reader = csv.reader(f)
+        reader = csv.reader(_counted(f, progress, base, total))
         try:
             header = next(reader, None)
         except (csv.Error, UnicodeDecodeError) as exc:
@@ -518,7 +536,7 @@ def _read_npz(path: Path) -> _Source:
     return _arrays_source(arrays, path, "npz", units)
 
 
-def _gather(sources: Sequence[Path]) -> tuple[str, _Source]:
+def _gather(sources: Sequence[Path], progress: Progress | None) -> tuple[str, _Source]:
     """Read every source (one .mat / .npz, or CSV files and folders of them) into one."""
     if not sources:
         raise InputError("no source file given")
@@ -542,7 +560,11 @@ def _gather(sources: Sequence[Path]) -> tuple[str, _Source]:
         if len(files) > 1:
             raise InputError(f"one .{fmt} file at a time (got {len(files)})")
         return fmt, (_read_mat(files[0]) if fmt == "mat" else _read_npz(files[0]))
-    parts = [_read_csv(f) for f in files]
+    sizes = [f.stat().st_size for f in files]
+    total = sum(sizes)
+    parts = [_read_csv(f, progress, sum(sizes[:i]), total) for i, f in enumerate(files)]
+    if progress is not None:
+        progress(total, total)
     if len(parts) == 1:
         return fmt, parts[0]
     lengths = {p.data.shape[1] for p in parts}
@@ -711,6 +733,7 @@ def import_dataset(
     dt: float | None = None,
     shift_force: bool = False,
     overwrite: bool = False,
+    progress: Progress | None = None,
 ) -> ImportResult:
     """Read another tool's results and write them as a dataset folder (module docstring).
 
@@ -735,6 +758,8 @@ def import_dataset(
         The ``f_ss`` column is F_ss(k) at the row's own time: move it one step later.
     overwrite
         Replace a folder holding a different dataset.
+    progress
+        Called as CSV files are read, with (characters read, total file bytes).
 
     Raises
     ------
@@ -744,7 +769,7 @@ def import_dataset(
         an output folder holding something else. Nothing is written then.
     """
     paths = [Path(s) for s in sources]
-    fmt, src = _gather(paths)
+    fmt, src = _gather(paths, progress)
     n, n_steps = src.data.shape[:2]
     if n_steps < 2:
         raise InputError(f"{paths[0]}: {n_steps} step per condition; a dataset needs at least 2")
@@ -881,12 +906,15 @@ def export_dataset(
     fmt: str | None = None,
     *,
     overwrite: bool = False,
+    progress: Progress | None = None,
 ) -> ExportResult:
     """Write a dataset in the exchange layout (module docstring); its import gives it back.
 
     Every value as the dataset holds it (float64, SI; CSV writes the shortest text that reads
     back to the same float), conditions named by their index, their split, and their
     temperature and damper label where every condition has one.
+
+    ``progress`` is called with (conditions written, conditions) as a CSV is written.
 
     Raises
     ------
@@ -915,7 +943,7 @@ def export_dataset(
     tmp = target.with_name(f".{target.name}.tmp")
     try:
         if f == "csv":
-            columns = _export_csv(tmp, ds.time, data, meta)
+            columns = _export_csv(tmp, ds.time, data, meta, progress)
         elif f == "mat":
             columns = _export_mat(tmp, ds.time, ds.dt, data, meta, units, ds.content_hash)
         else:
@@ -935,7 +963,11 @@ def export_dataset(
 
 
 def _export_csv(
-    path: Path, time: np.ndarray, data: np.ndarray, meta: dict[str, list[Any]]
+    path: Path,
+    time: np.ndarray,
+    data: np.ndarray,
+    meta: dict[str, list[Any]],
+    progress: Progress | None,
 ) -> list[str]:
     from daemon.log.export import csv_header
 
@@ -949,6 +981,8 @@ def _export_csv(
             head = [i, *(meta[m][i] for m in meta)]
             cols = data[i].T.tolist()  # Python floats: written as their shortest repr
             w.writerows([*head, tk, *row] for tk, *row in zip(t, *cols, strict=True))
+            if progress is not None:
+                progress(i + 1, data.shape[0])
     return header
 
 
