@@ -9,7 +9,7 @@ cell in CSV and a null in Parquet. The CSV header carries each column's unit in 
 take every column for text); Parquet keeps the plain names, typed, with ``unit`` and
 ``description`` in each field's metadata.
 
-MATLAB (``.mat``, format 5, zlib-compressed, through :func:`scipy.io.savemat`): one struct per
+MATLAB (``.mat``, format 5, uncompressed, through :func:`scipy.io.savemat`): one struct per
 topic, named after it (``step``, ``event``, ``status``), holding a column vector per field
 (:func:`mat_columns`), ``log_time_ns``, and the structs ``units`` and ``description``
 (``step.units.u_ss = 'm'``); ``config``, the run's configuration (its ``config.json``
@@ -20,7 +20,9 @@ CSV and Parquet hold one batch of rows at a time: CSV is written row by row thro
 buffered file, Parquet in row groups of ``row_group`` rows with
 :class:`pyarrow.parquet.ParquetWriter` (pyarrow is the optional ``export`` extra). A ``.mat``
 file is written whole, so the MATLAB export collects every column first: about 8 bytes per
-value (36 columns × 300 000 steps ≈ 90 MB, twice that while the chunks are joined). The
+value (36 columns × 300 000 steps ≈ 90 MB; the process peaked at 220 MB for such a log, file
+80 MB; zlib compression would make the file 4× smaller but the peak 310 MB and the export 1.7×
+slower). The
 output appears only when complete (a temporary file renamed at the end).
 """
 

@@ -232,8 +232,8 @@ def write_mat(
     variables: dict[str, Any] = {struct_name(t): c.struct() for t, c in cols.items()}
     variables["config"] = to_mat(attached.get(ATTACH_CONFIG) or {})
     variables["meta"] = to_mat(meta)
-    with path.open("wb") as f:
+    with path.open("wb") as f:  # uncompressed: zlib would hold the whole struct twice more
         savemat(
             f, variables, appendmat=False, format="5", long_field_names=True,
-            do_compression=True, oned_as="column",
+            do_compression=False, oned_as="column",
         )  # fmt: skip

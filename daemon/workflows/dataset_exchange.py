@@ -306,13 +306,24 @@ def _read_csv(
                 )
     if all(units[c] is None for c in FEATURES):
         notes.append(f"{path.name}: no units in the header; taken as SI ({_si_list()})")
+    given: dict[str, list[Any]] = dict(meta)
+    if "temperature_degc" in given:
+        temps = []
+        for n, v in zip(names, given["temperature_degc"], strict=True):
+            try:
+                temps.append(float(v) if v else math.nan)  # empty: named as missing below
+            except ValueError:
+                raise InputError(
+                    f"{source}: condition {n!r} has temperature_degc {v!r}, not a number (°C)"
+                ) from None
+        given["temperature_degc"] = temps
     return _Source(
         names=names,
         files=[path.name] * len(names),
         data=data,
         time=time,
         dt=None,
-        meta={m: list(v) for m, v in meta.items()} | {m: None for m in _META if m not in meta},
+        meta={m: given.get(m) for m in _META},
         ignored=ignored,
         notes=notes,
     )
@@ -802,6 +813,10 @@ def import_dataset(
     if shift_force:
         inputs[:, 1:, 0] = inputs[:, :-1, 0].copy()
         inputs[:, 0, 0] = 0.0
+    temps = src.meta["temperature_degc"]
+    if temps is not None and not all(math.isfinite(t) for t in temps):
+        i = next(i for i, t in enumerate(temps) if not math.isfinite(t))
+        raise InputError(f"condition {src.names[i]!r} of {src.files[i]} has no temperature_degc")
     split, split_from = _split_of(src, declared)
 
     conditions: list[dict[str, Any]] = []

@@ -222,6 +222,12 @@ def test_bad_sources_are_named_and_write_nothing(tmp_path: Path) -> None:
     mixed = [[*r, "train" if i != 7 else "test"] for i, r in enumerate(rows)]
     fails(mixed, r"line 9: condition 'c0' has split 'test' here and 'train' before",
           header=[*head, "split"])  # fmt: skip
+    temps = [[*r, "warm" if r[0] == "c1" else "-7"] for r in rows]
+    fails(temps, r"condition 'c1' has temperature_degc 'warm', not a number",
+          header=[*head, "temperature_degc"])  # fmt: skip
+    temps = [[*r, "" if r[0] == "c1" else "-7"] for r in rows]
+    fails(temps, r"condition 'c1' of bad.csv has no temperature_degc",
+          header=[*head, "temperature_degc"])  # fmt: skip
     timed = [[*r, (i % 50) * 0.002] for i, r in enumerate(rows)]
     fails(timed, r"--dt 0.001 s disagrees with the time column's step 0.002 s",
           header=[*head, "time"], dt=0.001)  # fmt: skip
