@@ -223,7 +223,7 @@ batch_size = 4
 
 @pytest.mark.zenoh
 @pytest.mark.slow
-def test_a_model_trained_on_imported_data_runs_the_loop(
+def test_a_model_trained_on_imported_data_evaluates_and_runs_the_loop(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     import subprocess
@@ -253,6 +253,11 @@ def test_a_model_trained_on_imported_data_runs_the_loop(
     capsys.readouterr()
     meta = json.loads((model / "model.json").read_text())
     assert meta["dataset"]["config"]["bridge"]["kind"] == "simply_supported"
+    report = tmp_path / "report"
+    assert main(["evaluate", "-m", str(model), "-d", str(data), "-o", str(report)]) == 0
+    capsys.readouterr()
+    rep = json.loads((report / "report.json").read_text())
+    assert rep["dataset"]["matches_training_dataset"] and len(rep["test_samples"]) >= 1
     log = tmp_path / "run.mcap"
     run = [sys.executable, "-m", "daemon.cli", "run", "--json", "-c", str(cfg)]
     proc = subprocess.run(
