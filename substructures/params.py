@@ -35,6 +35,8 @@ __all__ = [
 
 Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
+Seed = Annotated[int, Field(ge=0, le=2**32 - 1)]
+"""A random seed (-): 0 … 2³² − 1, what every generator of numpy and torch takes."""
 
 
 class _Params(BaseModel):
@@ -148,7 +150,7 @@ class SuspensionBridgeParams(_Params):
     )
     truss_depth: Positive = Field(12.0, description="d, stiffening truss depth, chord to chord (m)")
     truss_width: Positive = Field(25.0, description="stiffening truss width (m)")
-    n_cables: Annotated[int, Field(ge=1)] = Field(2, description="number of main cables (-)")
+    n_cables: Annotated[int, Field(ge=1, le=16)] = Field(2, description="number of main cables (-)")
     cable_area: Positive = Field(0.449, description="steel area of one main cable (m²)")
     cable_modulus: Positive = Field(2.05e11, description="E of the main cable (Pa)")
     cable_density: Positive = Field(8005.0, description="ρ of the main cable (kg/m³)")
@@ -166,7 +168,9 @@ class SuspensionBridgeParams(_Params):
     bottom_chord_inertia: NonNegative = Field(
         0.048, description="bottom chord's own vertical bending inertia Izz (m⁴)"
     )
-    n_trusses: Annotated[int, Field(ge=1)] = Field(2, description="number of main trusses (-)")
+    n_trusses: Annotated[int, Field(ge=1, le=16)] = Field(
+        2, description="number of main trusses (-)"
+    )
     girder_modulus: Positive = Field(2.06e11, description="E of the truss steel (Pa)")
     girder_inertia: Positive | None = Field(
         None,
@@ -191,7 +195,7 @@ class SuspensionBridgeParams(_Params):
         ),
     )
     tower_modulus: Positive = Field(3.45e10, description="E of the concrete towers (Pa)")
-    tower_legs: Annotated[int, Field(ge=1)] = Field(
+    tower_legs: Annotated[int, Field(ge=1, le=16)] = Field(
         2, description="legs of the portal tower acting in parallel in the bridge's plane (-)"
     )
     tower_area_top: Positive = Field(30.911, description="tower leg area at the top (m²)")
@@ -269,7 +273,7 @@ class BridgeParams(_Params):
     )
     cutoff_hz: Positive = Field(30.0, description="highest modal frequency kept (Hz)")
     approach_length: NonNegative = Field(
-        150.0, description="embankment (rigid ground) before and after the bridge (m)"
+        150.0, le=10_000.0, description="embankment (rigid ground) before and after the bridge (m)"
     )
 
 
@@ -281,7 +285,7 @@ class ContactParams(_Params):
         4.57e-8 * 0.43**-0.149,
         description="G of P = (δ/G)^1.5 (m/N^(2/3)), 4.57e-8·R^-0.149 for a conical wheel",
     )
-    wheels_per_wheelset: Annotated[int, Field(ge=1)] = Field(
+    wheels_per_wheelset: Annotated[int, Field(ge=1, le=8)] = Field(
         2, description="wheels sharing a wheelset's load (-)"
     )
 
@@ -294,7 +298,7 @@ class IrregularityParams(_Params):
     )
     min_wavelength: Positive = Field(2.0, description="shortest wavelength kept (m)")
     max_wavelength: Positive = Field(200.0, description="longest wavelength kept (m)")
-    seed: int = Field(20220, description="random seed of the phases (-)")
+    seed: Seed = Field(20220, description="random seed of the phases (-)")
     flat_length: NonNegative = Field(
         25.0,
         description=(
@@ -387,7 +391,7 @@ class SimulationParams(_Params):
     """Time stepping of the coupled train-bridge model."""
 
     speed_kmh: Positive = Field(250.0, le=500.0, description="train speed (km/h)")
-    output_rate_hz: Positive = Field(500.0, description="output (loop) rate (Hz)")
+    output_rate_hz: Positive = Field(500.0, le=100_000.0, description="output (loop) rate (Hz)")
     substeps: Annotated[int, Field(ge=1, le=200)] = Field(
         10, description="integration sub-steps per output step (-)"
     )
@@ -458,8 +462,8 @@ class DatasetParams(_Params):
     split: tuple[float, float, float] = Field(
         (0.6, 0.2, 0.2), description="train / validation / test fractions (-)"
     )
-    split_seed: int = Field(7, description="seed of the random split (-)")
-    irregularity_seed_base: int = Field(
+    split_seed: Seed = Field(7, description="seed of the random split (-)")
+    irregularity_seed_base: Seed = Field(
         1000, description="the profile seed of condition i is base + i (-)"
     )
 
@@ -522,7 +526,7 @@ class ActuatorParams(_Params):
         0.0,
         description="white noise added to the measured displacement (m rms); benchmark 1.6e-5",
     )
-    noise_seed: int = Field(0, description="seed of the displacement sensor noise (-)")
+    noise_seed: Seed = Field(0, description="seed of the displacement sensor noise (-)")
     stroke: Positive | None = Field(
         None,
         description=("stroke limit (m): command and position saturate at ±stroke; None: no limit"),

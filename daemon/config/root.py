@@ -9,7 +9,9 @@ validation failure into a :class:`~daemon.errors.ConfigError` listing field, val
 from __future__ import annotations
 
 import json
+import math
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -89,6 +91,14 @@ class RthsConfig(BaseModel):
         return self.tick_period if d is None else d
 
     @model_validator(mode="after")
+    def _finite(self) -> RthsConfig:
+        # what a mapping holds is checked before validation (config_from_mapping); this catches
+        # the rest: a string coerced to a float ("inf"), a config built from Python
+        for location, value in nonfinite_floats(self):
+            raise _cross_field(location, value, NONFINITE)
+        return self
+
+    @model_validator(mode="after")
     def _loop_cross_fields(self) -> RthsConfig:
         d = self.loop.deadline_s
         if d is not None and d > self.tick_period * (1.0 + 1e-9):
@@ -98,6 +108,29 @@ class RthsConfig(BaseModel):
                 f"deadline longer than the tick period {self.tick_period * 1e3:g} ms",
             )
         return self
+
+
+NONFINITE = "not a finite number (inf and nan are refused everywhere in a configuration)"
+
+
+def nonfinite_floats(obj: object, location: str = "") -> Iterator[tuple[str, float]]:
+    """``(dotted location, value)`` of every inf or nan float in a mapping or a config model."""
+    if isinstance(obj, float):
+        if not math.isfinite(obj):
+            yield location or "<root>", obj
+        return
+    if isinstance(obj, BaseModel):
+        items: Iterator[tuple[object, object]] = (
+            (name, getattr(obj, name)) for name in type(obj).model_fields
+        )
+    elif isinstance(obj, dict):
+        items = iter(obj.items())
+    elif isinstance(obj, (list, tuple)):
+        items = iter(enumerate(obj))
+    else:
+        return
+    for key, value in items:
+        yield from nonfinite_floats(value, f"{location}.{key}" if location else str(key))
 
 
 def _cross_field(location: str, value: object, reason: str) -> PydanticCustomError:
@@ -136,7 +169,14 @@ def field_errors(exc: ValidationError, data: Any) -> list[FieldError]:
 
 
 def config_from_mapping(data: dict[str, Any], source: str = "<mapping>") -> RthsConfig:
-    """Validate a parsed mapping (e.g. TOML) into a config, or raise :class:`ConfigError`."""
+    """Validate a parsed mapping (e.g. TOML) into a config, or raise :class:`ConfigError`.
+
+    Every inf or nan float is refused first, each at its location: TOML and JSON can spell them
+    (``duration_s = inf``) and no setting of rths has a meaning for them.
+    """
+    bad = [FieldError(loc, value, NONFINITE) for loc, value in nonfinite_floats(data)]
+    if bad:
+        raise ConfigError(source, bad)
     try:
         return RthsConfig.model_validate(data)
     except ValidationError as exc:

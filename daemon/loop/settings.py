@@ -73,7 +73,7 @@ class LoopConfig(_Section):
         le=5_000.0,
         description="sleep until this long before a tick, then spin on the clock (µs)",
     )
-    abort_consecutive: Annotated[int, Field(ge=1)] = Field(
+    abort_consecutive: Annotated[int, Field(ge=1, le=1_000_000)] = Field(
         250,
         description=(
             "abort after this many deadline misses in a row (-); the default suits a virtual "
@@ -83,7 +83,7 @@ class LoopConfig(_Section):
     abort_ratio: Annotated[float, Field(gt=0, le=1)] = Field(
         0.5, description="abort when the miss ratio over the window exceeds this (-)"
     )
-    hang_steps: Annotated[int, Field(ge=2)] | None = Field(
+    hang_steps: Annotated[int, Field(ge=2, le=1_000_000)] | None = Field(
         None,
         description=(
             "a process silent this many steps while its token stays (a hang) is a fault, "
@@ -92,16 +92,20 @@ class LoopConfig(_Section):
         ),
     )
     ratio_window_s: Positive = Field(
-        5.0, description="window of the miss ratio (s of steps); checked once the window is full"
+        5.0,
+        le=3600.0,
+        description="window of the miss ratio (s of steps); checked once the window is full",
     )
     safe_stop_ramp_s: Positive = Field(
         0.5, le=60.0, description="safe stop: actuator ramp to neutral, current to zero (s)"
     )
     startup_timeout_s: Positive = Field(
-        60.0, description="how long the supervisor waits for every node to come up (s)"
+        60.0, le=3600.0, description="how long the supervisor waits for every node to come up (s)"
     )
     shutdown_timeout_s: Positive = Field(
-        5.0, description="graceful shutdown: how long children get to exit before a kill (s)"
+        5.0,
+        le=600.0,
+        description="graceful shutdown: how long children get to exit before a kill (s)",
     )
     spawn: list[Literal["numerical", "controller", "rig"]] = Field(
         default_factory=lambda: list(LOOP_NODE_NAMES),
@@ -111,7 +115,7 @@ class LoopConfig(_Section):
         ),
     )
     status_interval_s: Positive = Field(
-        0.25, description="period of each node's status message (s)"
+        0.25, le=60.0, description="period of each node's status message (s)"
     )
 
     @field_validator("spawn")
@@ -265,11 +269,13 @@ class LoadCellParams(_Section):
     snr_db: float | None = Field(
         None, ge=0, le=200, description="load-cell SNR against full scale (dB); or noise_rms_n"
     )
-    full_scale_n: Positive = Field(20e3, description="load-cell range ±full scale (N)")
+    full_scale_n: Positive = Field(20e3, le=1e7, description="load-cell range ±full scale (N)")
     adc_bits: Annotated[int, Field(ge=2, le=32)] | None = Field(
         None, description="ADC resolution over ±full scale (bits); None: no quantisation"
     )
-    seed: int = Field(0, description="seed of the noise sequence (-)")
+    seed: Annotated[int, Field(ge=0, le=2**32 - 1)] = Field(
+        0, description="seed of the noise sequence (-)"
+    )
 
     @model_validator(mode="after")
     def _one_noise(self) -> LoadCellParams:
@@ -401,7 +407,7 @@ class RtConfig(_Section):
         False, description="lock the processes' memory (mlockall; needs CAP_IPC_LOCK)"
     )
     switch_interval_s: Positive | None = Field(
-        0.0005, description="sys.setswitchinterval: longest GIL hold between threads (s)"
+        0.0005, le=1.0, description="sys.setswitchinterval: longest GIL hold between threads (s)"
     )
 
 

@@ -26,6 +26,7 @@ import math
 import os
 import shutil
 import tempfile
+import zipfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -451,6 +452,51 @@ def read_manifest(path: str | Path) -> dict[str, Any]:
     return manifest
 
 
+_ARRAYS = ("inputs", "outputs", "time")
+
+
+def _load_arrays(dpath: Path, source: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``inputs``, ``outputs``, ``time`` of ``data.npz``; any damage is an :class:`InputError`.
+
+    A truncated file is not a zip archive; a flipped byte fails the CRC of its member, its
+    deflate stream or its ``.npy`` header; an object array would need a pickle, which is never
+    loaded. Whatever the parser raises is the file's fault: it is reported with the file and
+    the reason, never as a traceback.
+    """
+    if not dpath.is_file():
+        raise InputError(f"{source}: {DATA} is missing")
+    damaged = f"{source}: {dpath} cannot be read"
+    redo = "the file is damaged: rebuild the dataset or copy it again"
+    if not zipfile.is_zipfile(dpath):
+        size = dpath.stat().st_size
+        raise InputError(
+            f"{damaged}: not an .npz (zip) archive, or cut short ({size} bytes); {redo}"
+        )
+    arrays: list[np.ndarray] = []
+    key = None
+    try:
+        with np.load(dpath, allow_pickle=False) as npz:
+            missing = [k for k in _ARRAYS if k not in npz.files]
+            if missing:
+                raise InputError(
+                    f"{damaged}: it lacks the array(s) {missing} (holds {sorted(npz.files)})"
+                )
+            for key in _ARRAYS:
+                arrays.append(npz[key])
+    except InputError:
+        raise
+    except Exception as exc:  # zipfile.BadZipFile (CRC), zlib.error, ValueError (header), ...
+        what = f"array {key!r}: " if key is not None else ""
+        if isinstance(exc, ValueError) and "pickle" in str(exc):
+            raise InputError(
+                f"{damaged}: {what}holds pickled (object) data; rths loads float64 arrays only "
+                "and never unpickles"
+            ) from None
+        raise InputError(f"{damaged}: {what}{type(exc).__name__}: {exc}; {redo}") from None
+    inputs, outputs, time = arrays
+    return inputs, outputs, time
+
+
 def read_dataset(path: str | Path, *, verify_hash: bool = True) -> Dataset:
     """Read a dataset folder, checking everything that can be checked.
 
@@ -471,19 +517,7 @@ def read_dataset(path: str | Path, *, verify_hash: bool = True) -> Dataset:
     folder = Path(path)
     source = f"dataset {folder}"
     manifest = read_manifest(folder)
-    dpath = folder / DATA
-    if not dpath.is_file():
-        raise InputError(f"{source}: {DATA} is missing")
-    try:
-        with np.load(dpath, allow_pickle=False) as npz:
-            missing = [k for k in ("inputs", "outputs", "time") if k not in npz.files]
-            if missing:
-                raise InputError(f"{source}: {DATA} lacks the array(s) {missing}")
-            inputs, outputs, time = npz["inputs"], npz["outputs"], npz["time"]
-    except InputError:
-        raise
-    except (OSError, ValueError, EOFError) as exc:
-        raise InputError(f"{source}: {DATA} cannot be read: {exc}") from None
+    inputs, outputs, time = _load_arrays(folder / DATA, source)
     inputs, outputs, time = _check_arrays(inputs, outputs, time, source)
     if (inputs.shape[0], inputs.shape[1]) != (manifest["n_conditions"], manifest["n_steps"]):
         raise InputError(

@@ -51,7 +51,10 @@ class TlsConfig(_Section):
         True, description="close a link when the peer's certificate expires"
     )
     expiry_warning_days: float = Field(
-        30.0, ge=0, description="`rths doctor` warns this long before a certificate expires (d)"
+        30.0,
+        ge=0,
+        le=3650.0,
+        description="`rths doctor` warns this long before a certificate expires (d)",
     )
 
     @model_validator(mode="after")

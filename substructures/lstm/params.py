@@ -10,7 +10,7 @@ from substructures.arx import ArxParams
 
 __all__ = ["LstmParams", "wheelset_delays"]
 
-PosInt = Annotated[int, Field(ge=1)]
+PosInt = Annotated[int, Field(ge=1, le=1_000_000)]
 PositiveFloat = Annotated[float, Field(gt=0)]
 
 
@@ -35,7 +35,9 @@ class LstmParams(BaseModel):
     dropout: Annotated[float, Field(ge=0, lt=1)] = Field(
         0.0, description="dropout between LSTM layers, training only (-)"
     )
-    seed: int = Field(0, description="seed of the initial weights and the batch order (-)")
+    seed: Annotated[int, Field(ge=0, le=2**32 - 1)] = Field(
+        0, description="seed of the initial weights and the batch order (-)"
+    )
     max_epochs: PosInt = Field(
         50,
         description=(
@@ -52,7 +54,7 @@ class LstmParams(BaseModel):
     lr_factor: Annotated[float, Field(gt=0, lt=1)] = Field(
         0.5, description="learning-rate factor on a validation plateau (-)"
     )
-    lr_patience: Annotated[int, Field(ge=0)] = Field(
+    lr_patience: Annotated[int, Field(ge=0, le=100_000)] = Field(
         6, description="epochs without validation improvement before the rate drops (-)"
     )
     early_stopping_patience: PosInt = Field(
@@ -62,10 +64,10 @@ class LstmParams(BaseModel):
     sequence_mode: Literal["tbptt", "windows"] = Field(
         "tbptt", description="truncated BPTT with carried state, or random warm-up windows"
     )
-    chunk_length: Annotated[int, Field(ge=2)] = Field(
+    chunk_length: Annotated[int, Field(ge=2, le=1_000_000)] = Field(
         250, description="steps per TBPTT chunk / per loss window (steps, 2 ms each)"
     )
-    warmup_steps: Annotated[int, Field(ge=0)] = Field(
+    warmup_steps: Annotated[int, Field(ge=0, le=1_000_000)] = Field(
         500, description="windows mode: steps run from zero state before the loss counts"
     )
     grad_clip: Annotated[float, Field(gt=0)] = Field(
@@ -76,7 +78,7 @@ class LstmParams(BaseModel):
         (1.0, 1.0, 1.0, 1.0),
         description="loss weight of u_ss, a_body, v_body, v_bogie (normalised units, -)",
     )
-    threads: PosInt | None = Field(
+    threads: Annotated[int, Field(ge=1, le=1024)] | None = Field(
         None, description="CPU threads for torch while training (None: torch's default)"
     )
     irregularity_input: Literal["increment", "level"] = Field(
@@ -112,7 +114,9 @@ class LstmParams(BaseModel):
             "residual, the outputs are the sum"
         ),
     )
-    linear_frequencies_hz: tuple[PositiveFloat, PositiveFloat, PosInt] = Field(
+    linear_frequencies_hz: tuple[
+        PositiveFloat, PositiveFloat, Annotated[int, Field(ge=1, le=500)]
+    ] = Field(
         (0.1, 30.0, 16),
         description="linear path poles: lowest and highest frequency (Hz), how many (log-spaced)",
     )

@@ -58,3 +58,57 @@ def test_cli_exit_code_2_without_traceback(
     assert "dataset.temperatures_degc" in err
     assert "Traceback" not in err
     assert main(["config", "check"]) == 0
+
+
+@pytest.mark.parametrize(
+    ("toml", "location"),
+    [
+        ("[loop]\nduration_s = inf\n", "loop.duration_s"),
+        ("[loop]\nduration_s = nan\n", "loop.duration_s"),
+        ("[loop]\nabort_ratio = -inf\n", "loop.abort_ratio"),
+        ('[vehicle]\ncar_body_mass = "inf"\n', "vehicle.car_body_mass"),  # coerced from text
+        ("[controller.actuator]\nden = [1.0, inf]\n", "controller.actuator.den.1"),
+    ],
+)
+def test_inf_and_nan_are_refused_at_their_location(
+    tmp_path: Path, toml: str, location: str
+) -> None:
+    f = tmp_path / "c.toml"
+    f.write_text(toml)
+    with pytest.raises(ConfigError) as info:
+        load_config(f)
+    assert [e.location for e in info.value.errors] == [location]
+    assert "not a finite number" in info.value.errors[0].reason
+
+
+@pytest.mark.parametrize(
+    "toml",
+    [
+        "[loop]\nabort_consecutive = 1e18\n",  # a float where an int goes
+        "[loop]\nabort_consecutive = 1000000000000000000\n",
+        "[loop]\nhang_steps = 1000000000000000000\n",
+        "[loop]\nstartup_timeout_s = 1e18\n",  # a wait too long for the OS's timers
+        "[loop]\nratio_window_s = 1e12\n",
+        "[rt]\nswitch_interval_s = 1e9\n",
+        "[lstm]\nseed = -1\n",
+        "[lstm]\nthreads = 1000000\n",
+        "[lstm]\nbatch_size = 1000000000000\n",
+        "[irregularity]\nseed = 18446744073709551616\n",
+        "[bridge.suspension]\nn_cables = 1000000000\n",
+        "[simulation]\noutput_rate_hz = 1e12\n",
+        "[zenoh.tls]\nexpiry_warning_days = 1e18\n",
+    ],
+)
+def test_absurd_numbers_are_refused(tmp_path: Path, toml: str) -> None:
+    f = tmp_path / "c.toml"
+    f.write_text(toml)
+    with pytest.raises(ConfigError) as info:
+        load_config(f)
+    assert len(info.value.errors) == 1
+
+
+def test_the_bounds_leave_the_settings_the_tests_and_benches_use(tmp_path: Path) -> None:
+    f = tmp_path / "c.toml"
+    f.write_text("[loop]\nabort_consecutive = 100000\nhang_steps = 20\n[lstm]\nseed = 4294967295\n")
+    cfg = load_config(f)
+    assert cfg.loop.abort_consecutive == 100_000 and cfg.lstm.seed == 2**32 - 1

@@ -212,3 +212,76 @@ def test_fingerprint_tells_rounding_from_other_physics() -> None:
     assert fingerprint_deviation(fp, other) == pytest.approx(0.02 / 1.02)
     assert fingerprint_deviation(fp, fp[:1]) == float("inf")  # another set of conditions
     assert fingerprint_deviation([], []) == float("inf")
+
+
+def _damaged(tmp_path: Path, synth, how: str) -> Path:
+    """A dataset folder whose data.npz is damaged in one of the ways a disk or a copy does."""
+    d = tmp_path / how
+    _write(d, synth)
+    data = d / "data.npz"
+    raw = bytearray(data.read_bytes())
+    if how == "truncated":
+        data.write_bytes(raw[: len(raw) // 2])
+    elif how == "flipped":  # a byte inside the first array's data: its CRC fails
+        raw[len(raw) // 4] ^= 0xFF
+        data.write_bytes(raw)
+    elif how == "empty":
+        data.write_bytes(b"")
+    elif how == "npy":  # a plain .npy under the .npz name
+        np.save(d / "x.npy", synth.inputs)
+        (d / "x.npy").replace(data)
+    elif how == "pickled":
+        obj = np.empty(2, dtype=object)
+        np.savez(data, inputs=obj, outputs=synth.outputs, time=synth.time)
+    elif how == "compressed-flipped":  # a deflate stream with a flipped byte
+        np.savez_compressed(data, inputs=synth.inputs, outputs=synth.outputs, time=synth.time)
+        raw = bytearray(data.read_bytes())
+        raw[len(raw) // 4] ^= 0xFF
+        data.write_bytes(raw)
+    elif how == "header":  # the first array's .npy header mangled
+        i = raw.index(b"{'descr'")
+        raw[i + 3] ^= 0xFF
+        data.write_bytes(raw)
+    return d
+
+
+@pytest.mark.parametrize(
+    ("how", "reason"),
+    [
+        ("truncated", r"not an \.npz \(zip\) archive, or cut short"),
+        ("empty", r"cut short \(0 bytes\)"),
+        ("npy", r"not an \.npz \(zip\) archive"),
+        ("flipped", r"array 'inputs': BadZipFile: Bad CRC-32"),
+        ("compressed-flipped", r"array 'inputs': "),
+        ("header", r"array 'inputs': ValueError"),
+        ("pickled", r"array 'inputs': holds pickled \(object\) data"),
+    ],
+)
+def test_a_damaged_data_file_is_an_input_error(
+    tmp_path: Path, synth, how: str, reason: str
+) -> None:
+    d = _damaged(tmp_path, synth, how)
+    with pytest.raises(InputError, match=reason) as info:
+        read_dataset(d)
+    assert f"dataset {d}: {d / 'data.npz'} cannot be read" in str(info.value)
+
+
+def test_no_damage_to_data_npz_escapes_as_another_exception(tmp_path: Path, synth) -> None:
+    d = tmp_path / "d"
+    _write(d, synth)
+    good = (d / "data.npz").read_bytes()
+    outcomes = {"read": 0, "refused": 0}
+    for i in range(0, len(good), 41):  # a flipped byte every 41: headers, data, directory
+        raw = bytearray(good)
+        raw[i] ^= 0xFF
+        (d / "data.npz").write_bytes(raw)
+        try:
+            read_dataset(d)  # a flip in a timestamp or padding changes nothing
+            outcomes["read"] += 1
+        except InputError:
+            outcomes["refused"] += 1
+    for n in range(0, len(good), 397):
+        (d / "data.npz").write_bytes(good[:n])
+        with pytest.raises(InputError):
+            read_dataset(d)
+    assert outcomes["refused"] > 0.9 * sum(outcomes.values())
