@@ -447,15 +447,23 @@ def zenoh_publisher(
 def wait_for_subscribers(
     pubs: dict[str, Any], timeout_s: float, control: PlaybackControl | None = None
 ) -> bool:
-    """Wait until every publisher has a matching subscriber, or ``timeout_s`` (s) passes."""
+    """Wait until every publisher has a matching subscriber, or ``timeout_s`` (s) passes.
+
+    Zenoh's ``MatchingStatus`` object is truthy whatever it says: its ``matching`` field is
+    the answer. Returns whether every publisher matched.
+    """
     end = time.monotonic() + timeout_s
+
+    def matched() -> bool:
+        return all(p.matching_status.matching for p in pubs.values())
+
     while time.monotonic() < end:
         if control is not None and control.stopped:
             return False
-        if all(p.matching_status for p in pubs.values()):
+        if matched():
             return True
         time.sleep(0.02)
-    return all(p.matching_status for p in pubs.values())
+    return matched()
 
 
 def keyboard(control: PlaybackControl) -> AbstractContextManager[bool]:

@@ -188,3 +188,61 @@ def test_subscriber_receives_the_replay_in_order(log: Path) -> None:
     steps = [g for g in got if g[1].endswith("/step")]
     span = steps[-1][0] - steps[0][0]
     assert 0.8 * 99 * DT / rate <= span <= 99 * DT / rate + 0.2
+
+
+class _Status:
+    """Zenoh's MatchingStatus as it behaves: an object (so truthy), its answer in .matching."""
+
+    def __init__(self, matching: bool) -> None:
+        self.matching = matching
+
+
+class _Pub:
+    def __init__(self, matching: bool) -> None:
+        self.matching_status = _Status(matching)
+
+
+def test_wait_for_subscribers_reads_the_matching_field() -> None:
+    t0 = time.monotonic()
+    assert not wait_for_subscribers({"/rths/step": _Pub(False)}, 0.2)
+    assert time.monotonic() - t0 >= 0.2  # it waited the whole timeout
+    t0 = time.monotonic()
+    assert wait_for_subscribers({"/rths/step": _Pub(True)}, 5.0)
+    assert time.monotonic() - t0 < 1.0
+    assert not wait_for_subscribers({"/rths/step": _Pub(True), "/rths/event": _Pub(False)}, 0.05)
+
+
+@pytest.mark.zenoh
+def test_wait_for_subscribers_waits_for_a_real_subscriber() -> None:
+    from daemon.loop.settings import ZenohConfig
+    from daemon.transport.session import open_session, resolve_listen, zenoh_config
+
+    zc = ZenohConfig()
+    ep = resolve_listen(["tcp/127.0.0.1:0"])
+    with (
+        open_session(zenoh_config(zc, ep)) as pub_session,
+        zenoh_publisher(pub_session, "wait-run", [STEP_TOPIC]) as (_, pubs),
+    ):
+        t0 = time.monotonic()
+        assert not wait_for_subscribers(pubs, 0.5)  # nobody listens: the whole wait, False
+        assert time.monotonic() - t0 >= 0.5
+
+        def subscribe_later() -> None:
+            time.sleep(0.5)
+            with (
+                open_session(zenoh_config(zc, resolve_listen(["tcp/127.0.0.1:0"]), ep)) as s,
+                s.declare_subscriber("rths_replay/wait-run/log/*", lambda _s: None),
+            ):
+                done.wait(15.0)
+
+        done = threading.Event()
+        th = threading.Thread(target=subscribe_later)
+        th.start()
+        try:
+            t0 = time.monotonic()
+            assert wait_for_subscribers(pubs, 10.0)
+            waited = time.monotonic() - t0
+        finally:
+            done.set()
+            th.join()
+        assert 0.4 <= waited < 10.0  # returned once the subscriber came, not at once
