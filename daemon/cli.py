@@ -11,11 +11,10 @@ import sys
 from types import ModuleType
 
 import typer
-from rich.markup import escape
 
 from daemon import __version__
 from daemon.commands import register_all
-from daemon.commands.console import err_console
+from daemon.commands.console import err_console, print_error
 from daemon.errors import ExitCode, RthsError
 
 __all__ = ["app", "main"]
@@ -62,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         rv = app(args=argv, standalone_mode=False)
     except RthsError as exc:
-        err_console.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False)
+        print_error(str(exc))
         code = int(exc.exit_code)
     except typer.Exit as exc:
         code = int(exc.exit_code)

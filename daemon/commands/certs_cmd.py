@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.markup import escape
 from rich.table import Table
 
 from daemon.commands.console import console
@@ -78,17 +79,20 @@ def generate(
     if as_json:
         typer.echo(json.dumps(res.as_dict(), indent=2))
         return
-    t = Table(title=f"certificates in {res.folder}", title_justify="left")
+    t = Table(title=f"certificates in {escape(str(res.folder))}", title_justify="left")
     t.add_column("name")
     t.add_column("certificate")
     t.add_column("private key")
-    t.add_row("CA", str(res.ca_certificate), str(res.ca_key or "(given)"))
+    t.add_row("CA", escape(str(res.ca_certificate)), escape(str(res.ca_key or "(given)")))
     for n, (c, k) in res.certificates.items():
-        t.add_row(n, str(c), str(k))
+        t.add_row(escape(n), escape(str(c)), escape(str(k)))
     console.print(t)
     console.print(
-        f"valid until {res.not_after:%Y-%m-%d %H:%M} UTC for {', '.join(host or DEFAULT_HOSTS)}; "
-        "put them in [zenoh.tls] (deploy/README.md, Multi-host)",
+        escape(
+            f"valid until {res.not_after:%Y-%m-%d %H:%M} UTC for "
+            f"{', '.join(host or DEFAULT_HOSTS)}; put them in [zenoh.tls] (deploy/README.md, "
+            "Multi-host)"
+        ),
         highlight=False,
     )
 
@@ -115,12 +119,12 @@ def show(
         left = i.days_left(now)
         style = "red" if left <= 0 else ("yellow" if left < 30 else "")
         t.add_row(
-            str(i.path),
-            i.subject_cn + (" (CA)" if i.is_ca else ""),
-            i.issuer_cn,
+            escape(str(i.path)),
+            escape(i.subject_cn + (" (CA)" if i.is_ca else "")),
+            escape(i.issuer_cn),
             f"{i.not_after:%Y-%m-%d %H:%M}",
             f"[{style}]{left:.1f}[/]" if style else f"{left:.1f}",
-            ", ".join(i.sans),
+            escape(", ".join(i.sans)),
         )
     console.print(t)
 

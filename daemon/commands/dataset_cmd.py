@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
+from rich.markup import escape
 from rich.progress import (
     BarColumn,
     Progress,
@@ -179,7 +180,9 @@ def build(
             )
         )
         return
-    head = Table(title=f"dataset {res.path}" + ("" if res.written else " (already there)"))
+    head = Table(
+        title=f"dataset {escape(str(res.path))}" + ("" if res.written else " (already there)")
+    )
     head.add_column("item")
     head.add_column("value")
     sizes = ", ".join(f"{k} {len(v)}" for k, v in m["split"].items())
@@ -248,7 +251,7 @@ def info(
     if as_json:
         typer.echo(json.dumps(s, indent=2))
         return
-    table = Table(title=f"dataset {path}")
+    table = Table(title=f"dataset {escape(str(path))}")
     table.add_column("item")
     table.add_column("value")
     table.add_row("format", f"{s['format']} v{s['format_version']}")
@@ -258,7 +261,7 @@ def info(
         table.add_row("source commit", str(s["source"].get("commit")))
     sizes = ", ".join(f"{k} {v}" for k, v in s["split_sizes"].items())
     table.add_row(
-        "conditions", f"{s['n_conditions']} ({sizes})" + (" [quick]" if s["quick"] else "")
+        "conditions", f"{s['n_conditions']} ({sizes})" + (r" \[quick]" if s["quick"] else "")
     )
     table.add_row(
         "steps each", f"{s['n_steps']} × {s['dt_s'] * 1e3:g} ms = {s['duration_s']:.2f} s"

@@ -7,9 +7,10 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.markup import escape
 from rich.table import Table
 
-from daemon.commands.console import console, err_console
+from daemon.commands.console import console, print_warning
 from daemon.commands.logs_cmd import LogArg, progress_bar, quiet_reader
 from daemon.commands.options import JsonOption
 from daemon.errors import InputError
@@ -47,7 +48,7 @@ def split_topics(values: list[str] | None) -> list[str] | None:
 
 def _warn(messages: list[str]) -> None:
     for m in messages:
-        err_console.print(f"[yellow]warning:[/] {m}", highlight=False)
+        print_warning(m)
 
 
 def plot_cmd(
@@ -81,10 +82,10 @@ def plot_cmd(
     if as_json:
         typer.echo(json.dumps(rep.as_dict(), indent=2))
     else:
-        tab = Table(title=f"figures of {log}", title_justify="left")
+        tab = Table(title=f"figures of {escape(str(log))}", title_justify="left")
         tab.add_column("file")
         for f in rep.files:
-            tab.add_row(f)
+            tab.add_row(escape(f))
         console.print(tab)
         dl = "–" if rep.deadline_us is None else f"{rep.deadline_us:.0f} µs ({rep.deadline_source})"
         console.print(
@@ -147,11 +148,11 @@ def export_cmd(
     if as_json:
         typer.echo(json.dumps(rep.as_dict(), indent=2))
     else:
-        tab = Table(title=f"exported {rep.path} ({rep.format})", title_justify="left")
+        tab = Table(title=f"exported {escape(str(rep.path))} ({rep.format})", title_justify="left")
         tab.add_column("topic")
         tab.add_column("rows", justify="right")
         for t, n in rep.rows_by_topic.items():
-            tab.add_row(t, str(n))
+            tab.add_row(escape(t), str(n))
         tab.add_row("[bold]total[/]", f"[bold]{rep.rows}[/]")
         console.print(tab)
         console.print(f"{len(rep.columns)} columns, {rep.bytes / 1e6:.2f} MB")

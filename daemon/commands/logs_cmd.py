@@ -10,16 +10,18 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
+from rich.markup import escape
 from rich.progress import BarColumn, DownloadColumn, Progress, TimeRemainingColumn
 from rich.table import Table
+from rich.text import Text
 
-from daemon.commands.console import console, err_console
+from daemon.commands.console import console, err_console, print_warning
 from daemon.commands.options import JsonOption
 from daemon.log.reader import LogReader
 from daemon.log.recover import recover
 from daemon.log.summary import LogSummary, summarize
 
-__all__ = ["LogArg", "progress_bar", "quiet_reader", "register"]
+__all__ = ["LogArg", "progress_bar", "quiet_reader", "register", "rt_lines"]
 
 LogArg = Annotated[Path, typer.Argument(help="An rths MCAP log (.mcap), complete or cut short.")]
 _PROGRESS_BYTES = 16 * 1024 * 1024
@@ -61,21 +63,79 @@ def _fmt(v: Any, digits: int = 4) -> str:
         return "–"
     if isinstance(v, float):
         return f"{v:.{digits}g}"
-    return str(v)
+    return escape(str(v))
+
+
+def _size(n: int) -> str:
+    """Bytes for a person: ``1.23 MB (1,234,567 bytes)``."""
+    for unit, scale in (("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if n >= scale:
+            return f"{n / scale:.2f} {unit} ({n:,} bytes)"
+    return f"{n:,} bytes"
+
+
+def rt_lines(rt: dict[str, Any]) -> list[str]:
+    """The ``rths.rt`` metadata as one line per process: ``node: setting requested ✓ (detail)``.
+
+    The recorder stores each ``node.setting`` as a JSON object (requested, applied, detail);
+    anything else is shown as ``key = value``.
+    """
+    by_node: dict[str, list[str]] = {}
+    for key, raw in rt.items():
+        node, _, name = key.partition(".")
+        if not name:
+            node, name = "", key
+        value: Any = raw
+        if isinstance(raw, str):
+            try:
+                value = json.loads(raw)
+            except ValueError:
+                value = raw
+        if isinstance(value, dict) and "applied" in value:
+            mark = "✓" if value.get("applied") else "✗ not applied"
+            detail = f" ({value['detail']})" if value.get("detail") else ""
+            text = f"{name} {value.get('requested', '')} {mark}{detail}".replace("  ", " ")
+        else:
+            text = f"{name} = {value}"
+        by_node.setdefault(node, []).append(text)
+    return [f"{node}: {', '.join(items)}" if node else ", ".join(items)
+            for node, items in by_node.items()]  # fmt: skip
+
+
+_CONFIG_KEYS = (
+    "numerical.backend",
+    "rig.backend",
+    "bridge.kind",
+    "simulation.speed_kmh",
+    "simulation.output_rate_hz",
+    "loop.duration_s",
+    "loop.rate_hz",
+    "loop.abort_consecutive",
+    "loop.abort_ratio",
+    "loop.hang_steps",
+    "zenoh.mode",
+)
+"""The settings of a run that ``rths inspect`` shows (the rest is in ``config.json``)."""
 
 
 def _print_summary(s: LogSummary) -> None:
-    head = Table(title=f"rths log {s.path}", show_header=False, title_justify="left")
-    head.add_column(style="bold")
+    head = Table(title=f"rths log {escape(s.path)}", show_header=False, title_justify="left")
+    head.add_column(style="bold", no_wrap=True)
     head.add_column()
     versions = ", ".join(f"{k[8:]} {v}" for k, v in s.run.items() if k.startswith("version."))
     head.add_row("run id", _fmt(s.run_id))
-    head.add_row("started", s.run.get("start_utc", "–") + f"  on {s.run.get('host', '?')}")
-    head.add_row("versions", versions or "–")
+    head.add_row(
+        "started", _fmt(s.run.get("start_utc", "–")) + f"  on {_fmt(s.run.get('host', '?'))}"
+    )
+    head.add_row("versions", escape(versions) or "–")
+    comp = ", ".join(f"{n} {c or 'uncompressed'}" for c, n in sorted(s.chunk_compression.items()))
+    head.add_row("file", _size(s.file_size) + (f"; chunks: {escape(comp)}" if comp else ""))
     if s.rt:
-        head.add_row("RT settings", ", ".join(f"{k}={v}" for k, v in s.rt.items()))
+        head.add_row("RT settings", escape("\n".join(rt_lines(s.rt))))
     if s.config:
-        head.add_row("config", ", ".join(f"{k}={v}" for k, v in list(s.config.items())[:12]))
+        shown = {k: s.config[k] for k in _CONFIG_KEYS if k in s.config}
+        shown = shown or dict(list(s.config.items())[:12])
+        head.add_row("config", escape(", ".join(f"{k} = {v}" for k, v in shown.items())))
     head.add_row("duration", f"{s.duration_s:.3f} s")
     steps = f"{s.steps}"
     if s.steps:
@@ -84,9 +144,9 @@ def _print_summary(s: LogSummary) -> None:
     head.add_row("steps", steps)
     misses = f"{s.deadline_misses}"
     if s.miss_steps:
-        shown = ", ".join(map(str, s.miss_steps[:10]))
+        shown_steps = ", ".join(map(str, s.miss_steps[:10]))
         more = " …" if s.deadline_misses > 10 else ""
-        misses += f"  at steps {shown}{more}; {s.held_steps} held"
+        misses += f"  at steps {shown_steps}{more}; {s.held_steps} held"
     head.add_row("deadline misses", misses)
     if s.ats:
         a = s.ats
@@ -96,8 +156,17 @@ def _print_summary(s: LogSummary) -> None:
             f"  (step {a['step']})",
         )
     outcome = "[red]aborted[/]" if s.aborted else "[green]clean[/]"
-    head.add_row("outcome", f"{outcome}: {s.reason or '–'}")
+    head.add_row("outcome", f"{outcome}: {escape(s.reason) or '–'}")
     console.print(head)
+
+    if s.messages:
+        top = Table(title="messages per topic", title_justify="left")
+        top.add_column("topic")
+        top.add_column("messages", justify="right")
+        for topic, n in s.messages.items():
+            top.add_row(escape(topic), f"{n:,}")
+        top.add_row("[bold]total[/]", f"[bold]{sum(s.messages.values()):,}[/]")
+        console.print(top)
 
     lat = Table(title="latency (µs)", title_justify="left")
     for col in ("", "count", "p50", "p99", "p99.9", "max"):
@@ -126,16 +195,22 @@ def _print_summary(s: LogSummary) -> None:
             ev.add_column(col)
         for e in serious[:50]:
             ev.add_row(
-                e.get("severity", "?"),
-                e.get("node", "?"),
-                e.get("reason", "?"),
+                _fmt(e.get("severity", "?")),
+                _fmt(e.get("node", "?")),
+                _fmt(e.get("reason", "?")),
                 _fmt(e.get("step")),
-                e.get("message", ""),
+                _fmt(e.get("message", "")),
             )
         for node, st in s.rejected_inputs.items():
             if st.get("rejected"):
                 reasons = ", ".join(f"{k} {v}" for k, v in st.get("by_reason", {}).items())
-                ev.add_row("INPUT", node, "MALFORMED_INPUT", "–", f"{st['rejected']}: {reasons}")
+                ev.add_row(
+                    "INPUT",
+                    _fmt(node),
+                    "MALFORMED_INPUT",
+                    "–",
+                    _fmt(f"{st['rejected']}: {reasons}"),
+                )
         console.print(ev)
 
 
@@ -155,7 +230,7 @@ def inspect_log(log: LogArg, as_json: JsonOption = False) -> None:
     else:
         _print_summary(s)
     if s.truncation is not None:
-        err_console.print(f"[yellow]warning:[/] {s.truncation.describe()}", highlight=False)
+        print_warning(s.truncation.describe())
 
 
 def recover_log(
@@ -186,17 +261,17 @@ def recover_log(
         }
         typer.echo(json.dumps(d, indent=2))
         return
-    tab = Table(title=f"recovered {rep.output}", title_justify="left")
+    tab = Table(title=f"recovered {escape(str(rep.output))}", title_justify="left")
     tab.add_column("topic")
     tab.add_column("messages", justify="right")
     for topic, n in sorted(rep.messages.items()):
-        tab.add_row(topic, str(n))
+        tab.add_row(escape(topic), str(n))
     tab.add_row("[bold]total[/]", f"[bold]{rep.total_messages}[/]")
     console.print(tab)
     if t is None:
         console.print("the source was complete; the copy is identical in content")
     else:
-        err_console.print(f"[yellow]source:[/] {t.describe()}", highlight=False)
+        err_console.print(Text.assemble(("source:", "yellow"), " ", t.describe()), soft_wrap=True)
 
 
 def register(app: typer.Typer) -> None:

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
+from rich.markup import escape
 from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
@@ -100,7 +101,9 @@ def train(
 
     def on_start(ds: Any, first_epoch: int) -> None:
         if first_epoch > 1:
-            err_console.print(f"resuming from the checkpoint in {out} at epoch {first_epoch}")
+            err_console.print(
+                escape(f"resuming from the checkpoint in {out} at epoch {first_epoch}")
+            )
         tasks["epochs"] = progress.add_task(
             "epochs", total=params.max_epochs, completed=first_epoch - 1
         )
@@ -137,7 +140,9 @@ def train(
         )
     except KeyboardInterrupt:
         progress.stop()
-        err_console.print(f"interrupted: run the same command to resume from {out}/checkpoint.pt")
+        err_console.print(
+            escape(f"interrupted: run the same command to resume from {out}/checkpoint.pt")
+        )
         raise
     finally:
         if "steps" in tasks:  # the per-epoch bar has done its job
@@ -160,7 +165,9 @@ def train(
             )
         )
         return
-    table = Table(title=f"model {outcome.model_dir} — validation split, selected epoch")
+    table = Table(
+        title=f"model {escape(str(outcome.model_dir))} — validation split, selected epoch"
+    )
     for col in ("output", "r min", "r mean", "R² min", "±5 %", "±10 %"):
         table.add_column(col, justify="right")
     for name in OUTPUT_FEATURES:
@@ -301,7 +308,7 @@ def evaluate(
         f"{lstm['max_abs_diff_vs_full_sequence_normalised']:.1e} (float64 pass), "
         f"{lstm['max_abs_diff_vs_full_sequence_float32_normalised']:.1e} (float32 pass, "
         f"whose rounding alone is {lstm['full_sequence_float32_vs_float64_normalised']:.1e}); "
-        f"report {Path(out) / 'report.json'}"
+        f"report {escape(str(Path(out) / 'report.json'))}"
     )
 
 

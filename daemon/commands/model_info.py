@@ -13,6 +13,7 @@ from typing import Annotated, Any
 
 import numpy as np
 import typer
+from rich.markup import escape
 from rich.table import Table
 
 from daemon.commands.console import console, err_console
@@ -263,7 +264,7 @@ def info(
     else:
         _print_tables(data, rows)
     if plot is not None:
-        err_console.print(f"mode shapes saved to {plot}")
+        err_console.print(escape(f"mode shapes saved to {plot}"))
 
 
 def register(app: typer.Typer) -> None:

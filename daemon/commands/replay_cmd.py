@@ -11,15 +11,17 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn
 from rich.table import Table
 
-from daemon.commands.console import console, err_console
+from daemon.commands.console import console, err_console, print_warning
 from daemon.commands.export_cmd import TopicsOption, split_topics
 from daemon.commands.logs_cmd import LogArg, progress_bar, quiet_reader
 from daemon.commands.options import ConfigOption, JsonOption
+from daemon.errors import ExitCode
 from daemon.log.columns import SIGNALS, TIMING, check_step_fields
-from daemon.log.compare import SignalDeviation, diff_logs
+from daemon.log.compare import SignalDeviation, describe_steps, diff_logs
 from daemon.log.reader import LogMessage, LogReader
 from daemon.log.replay import (
     PlaybackControl,
@@ -39,11 +41,18 @@ def _g(v: float | None, digits: int = 4) -> str:
     return "–" if v is None else f"{v:.{digits}g}"
 
 
+_DEVIATION_COLUMNS = ("signal", "unit", "steps", "max |Δ|", "at step", "/ peak", "RMS Δ", "first Δ")
+
+
 def _deviation_table(title: str, signals: list[SignalDeviation]) -> Table:
-    tab = Table(title=title, title_justify="left")
-    for col in ("signal", "unit", "steps", "max |Δ|", "at step", "max |Δ|/max|ref|", "RMS Δ",
-                "first differs"):  # fmt: skip
-        tab.add_column(col, justify="left" if col in ("signal", "unit") else "right")
+    """Per signal: steps compared, max |Δ| and its step, max |Δ| over the reference's peak,
+    RMS Δ and the first step that differs; narrow enough for 100 columns."""
+    tab = Table(title=title, title_justify="left", caption_justify="left")
+    for col in _DEVIATION_COLUMNS:
+        tab.add_column(col, justify="left" if col in ("signal", "unit") else "right", no_wrap=True)
+    tab.caption = (
+        "/ peak: max |Δ| over the reference's max |value|; first Δ: first step beyond the tolerance"
+    )
     for s in signals:
         tab.add_row(
             s.name,
@@ -59,10 +68,11 @@ def _deviation_table(title: str, signals: list[SignalDeviation]) -> Table:
 
 
 def _print_resim(rep: ResimReport) -> None:
-    console.print(_deviation_table(f"re-simulation of {rep.path}: {rep.model}", rep.signals))
+    title = f"re-simulation of {escape(str(rep.path))}: {escape(str(rep.model))}"
+    console.print(_deviation_table(title, rep.signals))
     done = f"{rep.steps} of {rep.steps_in_log} steps re-simulated"
     if rep.stopped:
-        done += f"; stopped: {rep.stopped}"
+        done += f"; stopped: {escape(str(rep.stopped))}"
     console.print(done)
     if rep.exact:
         n = min(s.compared for s in rep.signals)
@@ -126,11 +136,11 @@ def _play(
             else f"listening on {', '.join(endpoints)}"
         )
         prefix = f"rths_replay/{run_id}/log/*"
-        err_console.print(f"replaying {reader.path} on {prefix}, {where}")
+        err_console.print(escape(f"replaying {reader.path} on {prefix}, {where}"))
         if wait_s > 0:
             err_console.print(f"waiting up to {wait_s:g} s for subscribers …")
             if not wait_for_subscribers(pubs, wait_s, control):
-                err_console.print("[yellow]warning:[/] no subscriber on some topics; playing")
+                print_warning(f"no subscriber on some topics after {wait_s:g} s; playing")
         with keyboard(control) as keys:
             if keys:
                 err_console.print("keys: space = pause/resume, s = step (paused), q = quit")
@@ -254,7 +264,7 @@ def replay_cmd(
             else:
                 _print_resim(rep)
             for w in rep.warnings:
-                err_console.print(f"[yellow]warning:[/] {w}", highlight=False)
+                print_warning(w)
             return
         opts = PlayOptions(
             rate=rate,
@@ -270,11 +280,11 @@ def replay_cmd(
     if as_json:
         typer.echo(json.dumps(play.as_dict(), indent=2))
         return
-    tab = Table(title=f"replayed {log}", title_justify="left")
+    tab = Table(title=f"replayed {escape(str(log))}", title_justify="left")
     tab.add_column("topic")
     tab.add_column("messages", justify="right")
     for t, n in play.published.items():
-        tab.add_row(t, str(n))
+        tab.add_row(escape(t), str(n))
     tab.add_row("[bold]total[/]", f"[bold]{play.total}[/]")
     console.print(tab)
     console.print(
@@ -283,7 +293,7 @@ def replay_cmd(
         + ("; stopped by the user" if play.stopped else "")
     )
     if reader.truncation is not None:
-        err_console.print(f"[yellow]warning:[/] {reader.truncation.describe()}", highlight=False)
+        print_warning(reader.truncation.describe())
 
 
 def diff_cmd(
@@ -297,15 +307,22 @@ def diff_cmd(
         bool, typer.Option("--timing", help="Compare the latency and compute times too.")
     ] = False,
     tolerance: Annotated[
-        float, typer.Option("--tolerance", min=0.0, help="Deviation counted as equal.")
+        float,
+        typer.Option(
+            "--tolerance", min=0.0, help="Deviation counted as equal (each signal's own unit)."
+        ),
     ] = 0.0,
     as_json: JsonOption = False,
-) -> None:
-    """Compare two logs signal by signal (max and relative deviation, RMS, first difference).
+) -> int:
+    """Compare two logs step by step: deviation per signal, and the steps only one log holds.
 
     Steps are matched by index. Per signal: the largest absolute deviation and its step, that
     deviation relative to A's peak, the RMS deviation, and the first step where the logs
     differ by more than --tolerance. Physical signals by default; --timing adds latencies.
+    The steps present in one log only are listed as runs (first–last).
+
+    Exit codes, as cmp: 0 the logs agree within the tolerance (the same steps, every signal
+    within it), 1 they differ, 2 bad input (a missing or unreadable log, an unknown signal).
     """
     names: list[str] = split_topics(signals) or list(SIGNALS)
     if timing:
@@ -318,19 +335,32 @@ def diff_cmd(
     if as_json:
         typer.echo(json.dumps(rep.as_dict(), indent=2))
     else:
-        console.print(_deviation_table(f"{log_b} against {log_a}", rep.signals))
-        console.print(
-            f"steps: A {rep.steps_a}, B {rep.steps_b}, in common {rep.common}, only in A "
-            f"{rep.only_a}, only in B {rep.only_b}"
-        )
+        title = f"{escape(str(log_b))} against {escape(str(log_a))}"
+        console.print(_deviation_table(title, rep.signals))
+        steps = Table(title="steps", title_justify="left")
+        for col in ("log", "steps", "only in this log"):
+            steps.add_column(col, justify="right" if col == "steps" else "left")
+        for side, path, n, only, ranges in (
+            ("A", log_a, rep.steps_a, rep.only_a, rep.only_a_steps),
+            ("B", log_b, rep.steps_b, rep.only_b, rep.only_b_steps),
+        ):
+            listed = describe_steps(ranges, only)
+            steps.add_row(
+                f"{side} {escape(path.name)}", f"{n:,}", f"{only:,}: {listed}" if only else "none"
+            )
+        console.print(steps)
         if rep.identical:
-            console.print("[green]identical[/] on every compared signal")
+            console.print(
+                f"[green]identical[/] on every compared signal (tolerance {tolerance:g}), "
+                f"{rep.common:,} steps in common"
+            )
         elif rep.first_diff_step is not None:
             console.print(f"[red]differ[/]: first at step {rep.first_diff_step}")
         else:
             console.print("[red]differ[/]: the signals agree but the logs hold different steps")
     for w in rep.warnings:
-        err_console.print(f"[yellow]warning:[/] {w}", highlight=False)
+        print_warning(w)
+    return int(ExitCode.OK if rep.identical else ExitCode.FAILURE)
 
 
 def register(app: typer.Typer) -> None:

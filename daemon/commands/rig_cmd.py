@@ -165,7 +165,7 @@ def rig_emulator(
     for k, v in stats.items():
         t.add_row(k, str(v))
     if emu.stats.last_reason:
-        t.add_row("last event", emu.stats.last_reason)
+        t.add_row("last event", escape(emu.stats.last_reason))
     err_console.print(t)
 
 

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.markup import escape
 
 from daemon.commands.console import console, err_console
 from daemon.commands.options import ConfigOption, JsonOption
@@ -44,7 +45,7 @@ def _run(*, config: Path | None, listen: list[str], connect: list[str], as_json:
         else:
             sec = "TLS" + (" + access control" if rep.access_control else "") if rep.tls else ""
             err_console.print(
-                f"router [bold]{rep.zid}[/] listening on {', '.join(rep.listen)}"
+                f"router [bold]{rep.zid}[/] listening on {escape(', '.join(rep.listen))}"
                 + (f" ({sec})" if sec else "")
                 + " — Ctrl-C to stop",
                 highlight=False,

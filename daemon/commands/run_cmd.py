@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.text import Text
 
 from daemon.commands.console import console, err_console
 from daemon.commands.options import ConfigOption, JsonOption
@@ -83,7 +84,10 @@ def _run(
         console.print(summary_table(s))
         for name, tail in res.child_tails.items():
             if tail:
-                err_console.print(f"[bold]last lines of {name}.log:[/]\n{tail}", highlight=False)
+                err_console.print(
+                    Text.assemble((f"last lines of {name}.log:", "bold"), "\n", tail),
+                    soft_wrap=True,
+                )
     return res.exit_code
 
 

@@ -26,6 +26,8 @@ __all__ = [
     "DeviationAccumulator",
     "DiffReport",
     "SignalDeviation",
+    "StepRanges",
+    "describe_steps",
     "diff_logs",
 ]
 
@@ -140,6 +142,43 @@ class DeviationAccumulator:
         return out
 
 
+class StepRanges:
+    """Step indices as runs ``(first, last)``, in increasing order; at most ``limit`` runs are
+    kept (memory stays flat), the steps of the rest are counted in :attr:`steps_not_listed`."""
+
+    def __init__(self, limit: int = 20) -> None:
+        self.limit = limit
+        self.ranges: list[tuple[int, int]] = []
+        self.steps_not_listed = 0
+
+    def add(self, steps: IntArray) -> None:
+        """Add increasing step indices, all above those added before."""
+        if steps.shape[0] == 0:
+            return
+        breaks = np.flatnonzero(np.diff(steps) != 1)
+        firsts = np.concatenate(([steps[0]], steps[breaks + 1]))
+        lasts = np.concatenate((steps[breaks], [steps[-1]]))
+        for a, b in zip(firsts.tolist(), lasts.tolist(), strict=True):
+            if self.ranges and self.ranges[-1][1] + 1 == a:
+                self.ranges[-1] = (self.ranges[-1][0], b)
+            elif len(self.ranges) < self.limit:
+                self.ranges.append((a, b))
+            else:
+                self.steps_not_listed += b - a + 1
+
+
+def describe_steps(ranges: Sequence[tuple[int, int]], total: int) -> str:
+    """``0–9, 500, 700–799`` for runs of steps, with ``… and N more`` when ``total`` (the number
+    of steps) exceeds what the runs hold; ``–`` when there are none."""
+    if not ranges:
+        return "–" if total == 0 else f"{total} steps"
+    text = ", ".join(f"{a}" if a == b else f"{a}–{b}" for a, b in ranges)
+    listed = sum(b - a + 1 for a, b in ranges)
+    if total > listed:
+        text += f" … and {total - listed} more"
+    return text
+
+
 @dataclass
 class DiffReport:
     """``rths diff A B``: step counts and the deviation of every signal of B from A."""
@@ -154,6 +193,10 @@ class DiffReport:
     tolerance: float
     signals: list[SignalDeviation] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    only_a_steps: list[tuple[int, int]] = field(default_factory=list)
+    """Steps only A holds, as runs (first, last); the first 20 runs."""
+    only_b_steps: list[tuple[int, int]] = field(default_factory=list)
+    """Steps only B holds, as runs (first, last); the first 20 runs."""
 
     @property
     def identical(self) -> bool:
@@ -236,6 +279,7 @@ def diff_logs(
     ca = _Cursor(step_batches(a, names, batch=batch, progress=progress), str(a.path))
     cb = _Cursor(step_batches(b, names, batch=batch), str(b.path))
     common = only_a = only_b = 0
+    ranges_a, ranges_b = StepRanges(), StepRanges()
     while True:
         ca.fill()
         cb.fill()
@@ -247,6 +291,8 @@ def diff_logs(
         both, ia, ib = np.intersect1d(sa, sb, assume_unique=True, return_indices=True)
         only_a += sa.shape[0] - both.shape[0]
         only_b += sb.shape[0] - both.shape[0]
+        ranges_a.add(np.setdiff1d(sa, both, assume_unique=True))
+        ranges_b.add(np.setdiff1d(sb, both, assume_unique=True))
         common += both.shape[0]
         acc.add(both, va[ia], vb[ib])
     # what is left of either side has no partner
@@ -255,8 +301,10 @@ def diff_logs(
             left = c.steps.shape[0]
             if c is ca:
                 only_a += left
+                ranges_a.add(c.steps)
             else:
                 only_b += left
+                ranges_b.add(c.steps)
             c.steps = c.steps[:0]
             c.fill()
             if c.done and c.steps.shape[0] == 0:
@@ -271,6 +319,8 @@ def diff_logs(
         only_b=only_b,
         tolerance=tolerance,
         signals=acc.results(),
+        only_a_steps=ranges_a.ranges,
+        only_b_steps=ranges_b.ranges,
     )
     for r in (a, b):
         if r.truncation is not None:

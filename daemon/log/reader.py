@@ -161,8 +161,12 @@ class LogReader:
 
     def __init__(self, path: str | os.PathLike[str]) -> None:
         self.path = Path(path)
-        if not self.path.is_file():
+        if self.path.is_dir():
+            raise InputError(f"{self.path} is a directory, not a log file (.mcap)")
+        if not self.path.exists():
             raise InputError(f"no such log file: {self.path}")
+        if not self.path.is_file():
+            raise InputError(f"{self.path} is not a regular file (a device or a pipe?)")
         try:
             with self.path.open("rb") as f:
                 magic = f.read(len(MCAP_MAGIC))
@@ -178,6 +182,8 @@ class LogReader:
         self.metadata: dict[str, dict[str, str]] = {}
         self.attachment_names: list[str] = []
         self.truncation: Truncation | None = None
+        self.chunk_compression: dict[str, int] = {}
+        """Chunks read per compression (``zstd``, ``lz4``, ``""`` for none) in the last pass."""
         self._probe()
 
     # -- opening checks ---------------------------------------------------------------------
@@ -238,6 +244,7 @@ class LogReader:
         last_time: int | None = None
         data_end = False
         self.truncation = None
+        self.chunk_compression = {}
         with self.path.open("rb") as f:
             f.seek(len(MCAP_MAGIC))
             pos = len(MCAP_MAGIC)
@@ -343,6 +350,7 @@ class LogReader:
             o = _CHUNK_TIMES.size + 4
             compression = body[o : o + clen].decode()
             o += clen
+            self.chunk_compression[compression] = self.chunk_compression.get(compression, 0) + 1
             (dlen,) = struct.unpack_from("<Q", body, o)
             data = body[o + 8 : o + 8 + dlen]
             if compression == "zstd":

@@ -118,6 +118,12 @@ class LogSummary:
     rt: dict[str, str]
     config: dict[str, Any] | None
     attachments: list[str]
+    file_size: int = 0
+    """Bytes of the log file."""
+    messages: dict[str, int] = field(default_factory=dict)
+    """Messages per topic, every topic of the log (in topic order)."""
+    chunk_compression: dict[str, int] = field(default_factory=dict)
+    """Chunks per compression (``zstd``, ``lz4``; ``""``: none)."""
     steps: int = 0
     first_step: int | None = None
     last_step: int | None = None
@@ -188,7 +194,9 @@ def summarize(reader: LogReader, progress: Callable[[int, int], None] | None = N
         rt=reader.metadata.get(META_RT, {}),
         config=None,
         attachments=[],
+        file_size=reader.file_size,
     )
+    counts: dict[str, int] = {}
     hist = {name: LatencyHistogram() for name in HOPS}
     comp = {name: LatencyHistogram() for name in COMPUTE}
     peaks: dict[str, list[float | int]] = {}
@@ -217,6 +225,7 @@ def summarize(reader: LogReader, progress: Callable[[int, int], None] | None = N
         if ch is None:
             continue
         topic = ch.topic
+        counts[topic] = counts.get(topic, 0) + 1
         d = loads(item[4])
         if topic == STEP_TOPIC:
             k = d["step"]
@@ -284,6 +293,8 @@ def summarize(reader: LogReader, progress: Callable[[int, int], None] | None = N
     summary.ats = last_ats
     summary.rejected_inputs = statuses
     summary.truncation = reader.truncation
+    summary.messages = {t: counts.get(t, 0) for t in sorted(set(counts) | set(reader.topics))}
+    summary.chunk_compression = dict(reader.chunk_compression)
     summary.result = reader.result
     summary.rt = reader.metadata.get(META_RT, {})
     if summary.result is not None:

@@ -87,3 +87,74 @@ def test_recover_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None
     assert main(["inspect", str(out), "--json"]) == 0
     d2 = json.loads(capsys.readouterr().out)
     assert d2["truncated"] is False and d2["steps"] == d["messages"]["/rths/step"]
+
+
+def _rt_log(path: Path, message: str) -> Path:
+    """A log with the RT settings as the supervisor records them and an event ``message``."""
+    rec = Recorder(path, run_id="rt-run", chunk_size=4096)
+    rt = {
+        "numerical.switch_interval": {"requested": "500 µs", "applied": True, "detail": "GIL"},
+        "numerical.sched_fifo": {"requested": "80", "applied": False, "detail": "no rights"},
+        "rig.gc": {"requested": "freeze_disable", "applied": True, "detail": "9 frozen"},
+    }
+    rec.start(metadata={"rths.rt": rt})
+    m0 = rec.mono0_ns
+    for k in range(300):
+        rec.add_step(StepRecord(step=k, t=k * 0.002, tick_ns=m0 + k * 2_000_000,
+                                deadline_miss=False, held=False, consecutive_misses=0,
+                                f_ss_applied=1.0, lat_step_us=300.0))  # fmt: skip
+    rec.add_event(EventRecord(m0, "rig", "WARNING", "NONE", 0, message, step=5))
+    rec.finish({"aborted": False, "reason": "COMPLETED", "exit_code": 0})
+    return path
+
+
+def test_inspect_lists_topics_file_and_rt_settings_readably(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from daemon.commands.console import console
+
+    monkeypatch.setattr(console, "_width", 120)
+    path = _rt_log(tmp_path / "rt.mcap", "plain")
+    assert main(["inspect", str(path), "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["messages"] == {"/rths/event": 1, "/rths/status": 0, "/rths/step": 300}
+    assert d["file_size"] == path.stat().st_size
+    assert set(d["chunk_compression"]) == {"zstd"} and d["chunk_compression"]["zstd"] >= 2
+    assert main(["inspect", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "\\u" not in out and '"requested"' not in out  # no JSON in the table
+    assert "numerical: switch_interval 500 µs ✓ (GIL), sched_fifo 80 ✗ not applied" in out
+    assert "rig: gc freeze_disable ✓ (9 frozen)" in out
+    assert f"({path.stat().st_size:,} bytes); chunks: " in out and " zstd" in out
+    rows = {line.split("│")[1].strip(): line.split("│")[2].strip()
+            for line in out.splitlines() if line.count("│") == 3}  # fmt: skip
+    assert rows["/rths/step"] == "300" and rows["/rths/event"] == "1" and rows["total"] == "301"
+
+
+def test_text_from_logs_and_errors_is_printed_literally(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Neither rich markup nor emoji codes in a log's or the system's text are interpreted."""
+    from daemon.commands.console import console
+
+    monkeypatch.setattr(console, "_width", 200)  # the message on one line of the table
+    odd = "root:x:0:0 [bold]not bold[/bold] [/x] [red]"
+    path = _rt_log(tmp_path / "odd [x].mcap", odd)
+    assert main(["inspect", str(path)]) == 0
+    out = " ".join(capsys.readouterr().out.split())
+    assert odd in out and "❌" not in out
+    assert "odd [x].mcap" in out
+    # an error naming a file the same way
+    assert main(["inspect", str(tmp_path / "root:x:0 [/x].mcap")]) == 2
+    err = capsys.readouterr().err
+    assert f"error: no such log file: {tmp_path / 'root:x:0 [/x].mcap'}" in err
+    assert "❌" not in err and "Traceback" not in err
+
+
+def test_a_directory_given_as_a_log_is_named_so(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    for argv in (["inspect", str(tmp_path)], ["diff", str(tmp_path), str(tmp_path)]):
+        assert main(argv) == 2
+        err = " ".join(capsys.readouterr().err.split())
+        assert f"{tmp_path} is a directory, not a log file (.mcap)" in err

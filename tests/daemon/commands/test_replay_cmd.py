@@ -43,13 +43,48 @@ def test_diff(make_log, write_log, fake_steps, capsys) -> None:
     d = json.loads(capsys.readouterr().out)
     assert d["identical"] is True and d["common"] == 600
     b = write_log("b.mcap", fake_steps(600, k7={"x_m": 1.0}))
-    assert main(["diff", str(a), str(b), "--json", "--timing"]) == 0
+    assert main(["diff", str(a), str(b), "--json", "--timing"]) == 1  # differ: 1, as cmp
     d = json.loads(capsys.readouterr().out)
     assert d["signals"]["x_m"]["first_diff_step"] == 7 and "lat_step_us" in d["signals"]
     assert d["identical"] is False
-    assert main(["diff", str(a), str(b), "--signals", "x_m,u_ss"]) == 0
+    assert main(["diff", str(a), str(b), "--signals", "x_m,u_ss"]) == 1
     out = " ".join(capsys.readouterr().out.split())
     assert "differ: first at step 7" in out and "a_body" not in out
+    # within the tolerance: 0 (x_m at step 7 is off by 1 m minus a few mm)
+    assert main(["diff", str(a), str(b), "--signals", "x_m", "--tolerance", "1.1"]) == 0
+    assert main(["diff", str(a), str(b), "--signals", "x_m", "--tolerance", "0.5"]) == 1
+    capsys.readouterr()
+
+
+def test_diff_lists_the_steps_one_log_holds(write_log, fake_steps, capsys) -> None:
+    steps = fake_steps(600)
+    a = write_log("a.mcap", steps)
+    keep = [s for s in steps if not (100 <= s.step < 110 or s.step == 300) and s.step < 550]
+    b = write_log("b.mcap", keep)
+    assert main(["diff", str(a), str(b), "--json"]) == 1  # the signals agree, the steps do not
+    d = json.loads(capsys.readouterr().out)
+    assert d["only_a"] == 61 and d["only_b"] == 0
+    assert d["only_a_steps"] == [[100, 109], [300, 300], [550, 599]] and d["only_b_steps"] == []
+    assert main(["diff", str(a), str(b)]) == 1
+    out = capsys.readouterr().out
+    assert "61: 100–109, 300, 550–599" in " ".join(out.split())
+    assert "the signals agree but the logs hold different steps" in " ".join(out.split())
+
+
+def test_diff_table_fits_100_columns(make_log, write_log, fake_steps, capsys, monkeypatch) -> None:
+    monkeypatch.setenv("COLUMNS", "100")
+    from daemon.commands.console import console
+
+    monkeypatch.setattr(console, "_width", 100)
+    a = make_log(300)
+    b = write_log("b.mcap", fake_steps(300, k7={"x_m": 1.0}))
+    assert main(["diff", str(a), str(b), "--timing"]) == 1
+    lines = capsys.readouterr().out.splitlines()
+    assert max(len(line) for line in lines) <= 100
+    table = [line for line in lines if line.startswith("│")]
+    names = [line.split("│")[1].strip() for line in table]
+    assert "stroke_velocity" in names and "compute_controller_us" in names  # nothing cut
+    assert all("…" not in line for line in table)
 
 
 def test_bad_input_exits_2(make_log, bad_logs, capsys) -> None:
