@@ -69,3 +69,14 @@ class ConfigError(InputError):
         self.errors = errors
         lines = "\n".join(f"  {e}" for e in errors)
         super().__init__(f"invalid configuration {source}:\n{lines}")
+
+    def with_origins(self, origins: dict[str, str]) -> ConfigError:
+        """The same errors, each field set by a command-line option named by it:
+        ``{"loop.duration_s": "--duration"}`` gives ``--duration (loop.duration_s) = …``."""
+        errors = [
+            FieldError(f"{origins[e.location]} ({e.location})", e.value, e.reason)
+            if e.location in origins
+            else e
+            for e in self.errors
+        ]
+        return ConfigError(self.source, errors)

@@ -18,6 +18,7 @@ from daemon.log.columns import time_window
 from daemon.log.export import FORMATS, export_log
 from daemon.log.plot import plot_log
 from daemon.log.reader import LogReader
+from daemon.store.paths import check_output
 
 __all__ = ["EndOption", "StartOption", "TopicsOption", "register", "split_topics"]
 
@@ -71,6 +72,7 @@ def plot_cmd(
     read (each plotted pair of points is the min and max of a bucket of steps, so no peak is
     lost); memory does not grow with the log.
     """
+    check_output(out, "--out", folder=True)
     with quiet_reader():
         reader = LogReader(log)
         start_ns, end_ns = time_window(reader, start, end)
@@ -137,6 +139,7 @@ def export_cmd(
     nulls, in zstd row groups of 65536 rows.
     """
     f = _format_of(fmt, out)
+    check_output(out, "--out")
     with quiet_reader():
         reader = LogReader(log)
         start_ns, end_ns = time_window(reader, start, end)

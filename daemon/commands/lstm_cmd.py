@@ -41,6 +41,7 @@ def _progress() -> Progress:
         TimeRemainingColumn(),
         console=err_console,
         transient=False,
+        disable=not err_console.is_terminal,  # no bars, nor their blank lines, in a pipe
     )
 
 

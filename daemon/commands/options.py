@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-__all__ = ["ConfigOption", "JsonOption"]
+__all__ = ["ConfigOption", "DurationOption", "JsonOption", "NoRecordOption", "RecordOption"]
 
 ConfigOption = Annotated[
     Path | None,
@@ -19,3 +19,23 @@ ConfigOption = Annotated[
     ),
 ]
 JsonOption = Annotated[bool, typer.Option("--json", help="Print machine-readable JSON on stdout.")]
+DurationOption = Annotated[
+    float | None,
+    typer.Option(
+        "--duration",
+        "-d",
+        min=0.002,
+        help="Run length (s of simulated time); overrides loop.duration_s (default 10 s).",
+        show_default=False,
+    ),
+]
+RecordOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--record",
+        "-r",
+        help="MCAP log to write (default runs/<run_id>.mcap, record.path).",
+        show_default=False,
+    ),
+]
+NoRecordOption = Annotated[bool, typer.Option("--no-record", help="Write no MCAP log.")]

@@ -5,28 +5,84 @@ from __future__ import annotations
 import json
 import logging
 import sys
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.text import Text
 
 from daemon.commands.console import console, err_console
-from daemon.commands.options import ConfigOption, JsonOption
+from daemon.commands.options import (
+    ConfigOption,
+    DurationOption,
+    JsonOption,
+    NoRecordOption,
+    RecordOption,
+)
 from daemon.config.root import RthsConfig, config_from_mapping, load_config
-from daemon.errors import InputError
+from daemon.errors import ConfigError, InputError
 
-__all__ = ["register"]
+if TYPE_CHECKING:
+    from daemon.loop.preflight import Preflight
+
+__all__ = ["RunPlan", "plan_run", "register"]
 
 NODE_NAMES = ("numerical", "controller", "rig")
 
 
-def _with_duration(cfg: RthsConfig, duration: float | None, source: str) -> RthsConfig:
-    if duration is None:
-        return cfg
-    data = cfg.model_dump(mode="json")
-    data["loop"]["duration_s"] = duration
-    return config_from_mapping(data, f"{source} with --duration {duration:g}")
+@dataclass(frozen=True)
+class RunPlan:
+    """A run as the command line asks for it: the configuration with the options applied."""
+
+    cfg: RthsConfig
+    source: str
+    """The configuration's name for messages, with the options that changed it."""
+    record: Path | bool
+    """A log path (--record), True for record.path, False for no log (--no-record)."""
+    origins: dict[str, str]
+    """Config field → the option that set it, for messages (a CLI option is not the file)."""
+
+    def preflight(self, run_id: str) -> Preflight:
+        """The checks of :func:`daemon.loop.preflight.preflight` for this run; nothing starts."""
+        from daemon.loop.preflight import preflight, record_path_for
+
+        try:
+            path = record_path_for(self.cfg, self.record, run_id)
+            return preflight(self.cfg, self.source, record_path=path)
+        except ConfigError as exc:
+            raise exc.with_origins(self.origins) from None
+
+
+def plan_run(
+    config: Path | None, duration: float | None, record: Path | None, no_record: bool
+) -> RunPlan:
+    """Load the configuration and apply ``--duration``, ``--record`` and ``--no-record``."""
+    if record is not None and no_record:
+        raise InputError(f"--record {record} and --no-record contradict each other: give one")
+    source = str(config) if config is not None else "bundled defaults"
+    cfg = load_config(config)
+    origins: dict[str, str] = {}
+    given: list[str] = []
+    if duration is not None:
+        origins["loop.duration_s"] = "--duration"
+        given.append(f"--duration {duration:g}")
+    if record is not None:
+        origins["record.path"] = "--record"
+        given.append(f"--record {record}")
+    if no_record:
+        given.append("--no-record")
+    if given:
+        source = f"{source} with {' '.join(given)}"
+    if duration is not None:
+        data = cfg.model_dump(mode="json")
+        data["loop"]["duration_s"] = duration
+        try:
+            cfg = config_from_mapping(data, source)
+        except ConfigError as exc:
+            raise exc.with_origins(origins) from None
+    rec: Path | bool = False if no_record else (record if record is not None else True)
+    return RunPlan(cfg, source, rec, origins)
 
 
 def _log_to_file(path: Path) -> logging.Handler:
@@ -52,11 +108,8 @@ def _run(
     from daemon.loop.launcher import run_loop
     from daemon.loop.report import summary, summary_table
 
-    source = str(config) if config is not None else "bundled defaults"
-    cfg = _with_duration(load_config(config), duration, source)
-    if record is not None and record.suffix != ".mcap":
-        raise InputError(f"--record {record}: the log file must end in .mcap")
-    rec: Path | bool = False if no_record else (record if record is not None else True)
+    plan = plan_run(config, duration, record, no_record)
+    cfg = plan.cfg
     show = not as_json and err_console.is_terminal
     progress = Progress(
         TextColumn("[bold]rths run[/]"),
@@ -70,13 +123,16 @@ def _run(
     )
     task = progress.add_task("run", total=max(1, round(cfg.loop.duration_s / cfg.step_dt)))
     with progress:
-        res = run_loop(
-            cfg,
-            run_id=run_id,
-            record=rec,
-            progress=lambda done, total: progress.update(task, completed=done, total=total),
-            source=source,
-        )
+        try:
+            res = run_loop(
+                cfg,
+                run_id=run_id,
+                record=plan.record,
+                progress=lambda done, total: progress.update(task, completed=done, total=total),
+                source=plan.source,
+            )
+        except ConfigError as exc:  # preflight: name the options that set a bad value
+            raise exc.with_origins(plan.origins) from None
     s = summary(res)
     if as_json:
         typer.echo(json.dumps(s, indent=2, default=str))
@@ -93,26 +149,9 @@ def _run(
 
 def run(
     config: ConfigOption = None,
-    duration: Annotated[
-        float | None,
-        typer.Option(
-            "--duration",
-            "-d",
-            min=0.002,
-            help="Run length (s of simulated time); overrides loop.duration_s (default 10 s).",
-            show_default=False,
-        ),
-    ] = None,
-    record: Annotated[
-        Path | None,
-        typer.Option(
-            "--record",
-            "-r",
-            help="MCAP log to write (default runs/<run_id>.mcap, record.path).",
-            show_default=False,
-        ),
-    ] = None,
-    no_record: Annotated[bool, typer.Option("--no-record", help="Write no MCAP log.")] = False,
+    duration: DurationOption = None,
+    record: RecordOption = None,
+    no_record: NoRecordOption = False,
     run_id: Annotated[
         str | None,
         typer.Option("--run-id", help="Run id (key namespace); default: time + random."),

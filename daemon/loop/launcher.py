@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
 from daemon.errors import ExitCode, InputError
-from daemon.loop.preflight import check_record_path, preflight
+from daemon.loop.preflight import preflight, record_path_for
 from daemon.loop.supervisor import RunOutcome, StopFlags, Supervisor
 from daemon.transport.session import resolve_listen
 from messages.codes import Reason
@@ -193,26 +193,25 @@ def run_loop(
         rid = validate_run_id(run_id) if run_id is not None else new_run_id()
     except ValueError as exc:
         raise InputError(f"--run-id: {exc}") from None
-    preflight(cfg, source)
-    record_path: Path | None
-    if record is True:
-        record_path = Path(cfg.record.path.replace("{run_id}", rid)) if cfg.record.enabled else None
-    elif isinstance(record, Path):
-        record_path = record
-    else:
-        record_path = None
-    if record_path is not None:
-        check_record_path(record_path)
-        record_path.parent.mkdir(parents=True, exist_ok=True)
-        logs_dir = record_path.with_name(record_path.stem + ".logs")
-        logs_dir.mkdir(parents=True, exist_ok=True)
-    else:
-        logs_dir = Path(tempfile.mkdtemp(prefix=f"rths-{rid}-"))
+    record_path = record_path_for(cfg, record, rid)
+    preflight(cfg, source, record_path=record_path)
+    try:  # preflight probed the folder; a failure now is a race or a full disk
+        if record_path is not None:
+            record_path.parent.mkdir(parents=True, exist_ok=True)
+            logs_dir = record_path.with_name(record_path.stem + ".logs")
+            logs_dir.mkdir(parents=True, exist_ok=True)
+        else:
+            logs_dir = Path(tempfile.mkdtemp(prefix=f"rths-{rid}-"))
+        cfg_json = json.dumps(cfg.model_dump(mode="json"), indent=2)
+        cfg_path = logs_dir / "config.json"
+        cfg_path.write_text(cfg_json, encoding="utf-8")
+    except OSError as exc:
+        where = exc.filename or (record_path.parent if record_path else tempfile.gettempdir())
+        raise InputError(
+            f"cannot write the run's files in {where}: {exc.strerror or exc}"
+        ) from None
     listen = resolve_listen(cfg.zenoh.listen)
     connect = list(cfg.zenoh.connect) if cfg.zenoh.connect is not None else listen
-    cfg_json = json.dumps(cfg.model_dump(mode="json"), indent=2)
-    cfg_path = logs_dir / "config.json"
-    cfg_path.write_text(cfg_json, encoding="utf-8")
 
     recorder = None
     if record_path is not None:

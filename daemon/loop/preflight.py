@@ -1,33 +1,115 @@
 """Checks of a run that need the machine, done before any process starts.
 
 The configuration itself is validated when it is loaded (:mod:`daemon.config.root`: unknown
-backend, unstable plant, deadline longer than the period). Here: the run fits the route, the
-LSTM model folder exists and matches the step, the supervisor's listen port is free, nodes on
-other hosts can reach the supervisor, the TLS files are valid and the routers answer
-(:func:`daemon.transport.checks.check_transport`), and the log file can be created.
+backend, unstable plant, deadline longer than the period, inf/nan). Here: the run fits the
+route, the LSTM model folder exists, matches the step and was trained for this train and
+bridge, the supervisor's listen port is free, nodes on other hosts can reach the supervisor, the
+log file can be created and its disk holds the run, the TLS files are valid and the routers
+answer (:func:`daemon.transport.checks.check_transport`).
+
+``rths run`` and ``rths config check`` both call :func:`preflight`: one definition of what a run
+needs. It starts nothing; it binds the listen port for an instant, creates and removes a probe
+file in the log's folder, and asks the routers for a session.
 """
 
 from __future__ import annotations
 
+import shutil
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from daemon.errors import ConfigError, FieldError, InputError
 from daemon.loop.steps import route_steps
+from daemon.store.paths import unwritable
 from daemon.transport.checks import check_transport
 from daemon.transport.session import _split, check_listen_free
 
 if TYPE_CHECKING:
     from daemon.config.root import RthsConfig
 
-__all__ = ["check_record_path", "preflight"]
+__all__ = [
+    "LOG_BYTES_PER_STEP",
+    "LOG_MARGIN_BYTES",
+    "Preflight",
+    "expected_log_bytes",
+    "preflight",
+    "record_path_for",
+]
+
+LOG_BYTES_PER_STEP = 300
+"""MCAP bytes per step a run's log is sized with: recorded runs take 110–140 B a step (JSON
+step records in zstd chunks, with events and statuses); about twice that leaves room for runs
+whose every step has all its signals."""
+LOG_MARGIN_BYTES = 1 << 20
+"""Bytes needed beside the steps (1 MiB): the node logs, config.json, the MCAP summary."""
 
 
-def preflight(cfg: RthsConfig, source: str = "configuration") -> None:
-    """Raise a :class:`ConfigError` / :class:`InputError` for a run that cannot start."""
+def expected_log_bytes(cfg: RthsConfig) -> int:
+    """Bytes a run's log and node logs are expected to take, margin included (B)."""
+    return run_steps(cfg) * LOG_BYTES_PER_STEP + LOG_MARGIN_BYTES
+
+
+def run_steps(cfg: RthsConfig) -> int:
+    """Steps of the run: ``loop.duration_s / dt`` (-)."""
+    return round(cfg.loop.duration_s / cfg.step_dt)
+
+
+def record_path_for(cfg: RthsConfig, record: Path | bool | None, run_id: str) -> Path | None:
+    """The log file of a run: ``record`` if a path, ``record.path`` (``{run_id}`` replaced)
+    if True and recording is enabled, else None (no log)."""
+    if isinstance(record, Path):
+        return record
+    if record is True and cfg.record.enabled:
+        return Path(cfg.record.path.replace("{run_id}", run_id))
+    return None
+
+
+@dataclass(frozen=True)
+class Preflight:
+    """What :func:`preflight` found: the figures ``rths config check`` prints."""
+
+    steps: int
+    """Steps of the run (-)."""
+    route_steps: int
+    """Steps the route holds at the configured speed (-)."""
+    step_dt: float
+    """Step (s)."""
+    model: str | None
+    """The LSTM model folder checked, None with the physics backend."""
+    record_path: str | None
+    """The log file, None when nothing is recorded."""
+    log_bytes: int | None
+    """Bytes the log is expected to take (B), None when nothing is recorded."""
+    free_bytes: int | None
+    """Free bytes in the log's folder (B), None when nothing is recorded."""
+
+
+def preflight(
+    cfg: RthsConfig, source: str = "configuration", *, record_path: Path | None = None
+) -> Preflight:
+    """Check everything a run needs before anything starts; every problem found is listed.
+
+    Parameters
+    ----------
+    cfg
+        The run's configuration (``loop.duration_s`` as the run will use it).
+    source
+        Name of the configuration for error messages.
+    record_path
+        The log file the run will write (:func:`record_path_for`); None: no log.
+
+    Raises
+    ------
+    ConfigError
+        The run cannot start; each bad field (``record.path`` for the log) with its reason.
+    InputError
+        The listen port is taken, or a TLS file or router is bad
+        (:func:`daemon.transport.checks.check_transport`).
+    """
     errors: list[FieldError] = []
     n_route = route_steps(cfg)
-    n_run = round(cfg.loop.duration_s / cfg.step_dt)
+    n_run = run_steps(cfg)
     if n_run > n_route:
         errors.append(
             FieldError(
@@ -37,7 +119,11 @@ def preflight(cfg: RthsConfig, source: str = "configuration") -> None:
                 f"{cfg.simulation.speed_kmh:g} km/h)",
             )
         )
+    model = None
     if cfg.numerical.backend == "lstm":
+        from daemon.store.model import default_model_path
+
+        model = str(cfg.numerical.model or default_model_path())
         errors.extend(_check_model(cfg))
     remote = set(("numerical", "controller", "rig")) - set(cfg.loop.spawn)
     if remote and cfg.zenoh.connect is None and not cfg.zenoh.routers:
@@ -50,10 +136,25 @@ def preflight(cfg: RthsConfig, source: str = "configuration") -> None:
                     f"nodes {sorted(remote)} run elsewhere: give the supervisor a fixed port",
                 )
             )
+    need = free = None
+    if record_path is not None:
+        need = expected_log_bytes(cfg)
+        problem, free = _check_record_path(record_path, need, n_run)
+        if problem is not None:
+            errors.append(FieldError("record.path", str(record_path), problem))
     if errors:
         raise ConfigError(source, errors)
     check_listen_free(cfg.zenoh.listen)
     check_transport(cfg.zenoh, cfg.zenoh.listen)  # TLS files, routers reachable
+    return Preflight(
+        steps=n_run,
+        route_steps=n_route,
+        step_dt=cfg.step_dt,
+        model=model,
+        record_path=None if record_path is None else str(record_path),
+        log_bytes=need,
+        free_bytes=free,
+    )
 
 
 def _check_model(cfg: RthsConfig) -> list[FieldError]:
@@ -86,10 +187,35 @@ def _check_model(cfg: RthsConfig) -> list[FieldError]:
     ]
 
 
-def check_record_path(path: Path) -> None:
-    """The log file can be created: its folder exists (or can be made), the file does not."""
-    if path.exists():
-        raise InputError(f"--record {path}: the file exists; choose another name")
-    parent = path.parent
-    if parent.exists() and not parent.is_dir():
-        raise InputError(f"--record {path}: {parent} is not a folder")
+def _size(n: float) -> str:
+    for unit, scale in (("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if n >= scale:
+            return f"{n / scale:.1f} {unit}"
+    return f"{n:.0f} B"
+
+
+def _check_record_path(path: Path, need: int, steps: int) -> tuple[str | None, int | None]:
+    """``(problem, free bytes)``: why the log cannot be written there (None if it can).
+
+    The file must end in .mcap and not exist; its folder must take a file, or be creatable
+    (:func:`daemon.store.paths.unwritable`), and have ``need`` bytes free.
+    """
+    if path.suffix != ".mcap":
+        return "the log file must end in .mcap", None
+    problem = unwritable(path, folder=False)
+    if problem is not None:
+        return problem, None
+    if path.exists() or path.is_symlink():
+        return "the file exists; choose another name", None
+    probe = path.parent
+    while not probe.exists():
+        probe = probe.parent
+    free = shutil.disk_usage(probe).free
+    if free < need:
+        return (
+            f"{_size(free)} free in {probe}, a {steps}-step run's logs need about "
+            f"{_size(need)} ({LOG_BYTES_PER_STEP} B a step + {_size(LOG_MARGIN_BYTES)}): free "
+            "some space, record elsewhere (--record) or not at all (--no-record)",
+            free,
+        )
+    return None, free

@@ -28,6 +28,9 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
+from daemon.loop.preflight import LOG_BYTES_PER_STEP as BYTES_PER_STEP
+from daemon.loop.preflight import LOG_MARGIN_BYTES
+
 if TYPE_CHECKING:
     from daemon.config.root import RthsConfig
 
@@ -59,10 +62,6 @@ OPTIONAL_PACKAGES: tuple[tuple[str, str], ...] = (
     ("pyarrow", "rths export to Parquet (extra 'export')"),
 )
 
-BYTES_PER_STEP = 300
-"""MCAP bytes per step the disk check sizes a run with: recorded runs here take 110–140 B a
-step (JSON step records in zstd chunks, with events and statuses); about twice that leaves
-room for runs whose every step has all its signals."""
 
 _FAST_CLOCKS = ("tsc", "kvm-clock", "arch_sys_counter", "hyperv_clocksource_tsc_page")
 _CAP_SYS_NICE = 23
@@ -350,37 +349,50 @@ def check_governor() -> Check:
     return Check("cpu governor", "pass", f"performance on all {len(govs)} core(s)", data)
 
 
-def check_timer(cfg: RthsConfig | None, n: int = 250) -> Check:
-    """Lateness of a sleep-then-spin wake-up at the loop's period (what the supervisor does)."""
+def _us(v: float) -> str:
+    """A duration in µs with the digits that mean something: 0.42, 12.3, 397, 1,234."""
+    if v >= 100:
+        return f"{v:,.0f} µs"
+    if v >= 10:
+        return f"{v:.1f} µs"
+    return f"{v:.2f} µs"
+
+
+def check_timer(cfg: RthsConfig | None, n: int = 500) -> Check:
+    """Lateness of the supervisor's own wake-ups (:class:`daemon.loop.pacing.Pacer`: sleep,
+    then spin the last ``loop.spin_us``) at the loop's period, over ``n`` ticks."""
+    from daemon.loop.pacing import Pacer
+
     period = cfg.tick_period if cfg is not None else 0.002
-    spin = (cfg.loop.spin_us if cfg is not None else 300.0) * 1e-6
-    mono = time.monotonic_ns
+    spin_us = cfg.loop.spin_us if cfg is not None else 300.0
+    pacer = Pacer(round(period * 1e9), round(spin_us * 1e3))
     late = np.empty(n)
-    nxt = mono() + round(period * 1e9)
+    skipped = 0
+    pacer.start()
     for i in range(n):
-        wait = (nxt - mono()) * 1e-9 - spin
-        if wait > 0:
-            time.sleep(wait)
-        while mono() < nxt:
-            pass
-        late[i] = (mono() - nxt) / 1e3
-        nxt += round(period * 1e9)
-    p50, p99 = np.percentile(late, [50, 99])
+        slot = pacer.wait()
+        late[i] = slot.late_ns / 1e3
+        skipped += slot.skipped
+    p50, p99 = (float(v) for v in np.percentile(late, [50, 99]))
+    worst = float(late.max())
     data = {
         "period_s": period,
+        "spin_us": spin_us,
         "n": n,
         "late_p50_us": p50,
         "late_p99_us": p99,
-        "max_us": late.max(),
+        "max_us": worst,
+        "skipped_slots": skipped,
     }
     text = (
-        f"wake-up lateness at {1 / period:g} Hz: p50 {p50:.1f} µs, p99 {p99:.0f} µs, "
-        f"max {late.max():.0f} µs (n = {n})"
+        f"wake-up lateness at {1 / period:g} Hz (sleep, then spin {spin_us:g} µs): p50 "
+        f"{_us(p50)}, p99 {_us(p99)}, max {_us(worst)} over {n} ticks"
+        + (f"; {skipped} slot(s) skipped (woke over a period late)" if skipped else "")
     )
-    if p99 > 0.25 * period * 1e6:
+    if p99 > 0.25 * period * 1e6 or skipped:
         return Check(
             "timer", "warn", f"{text}: over a quarter of the period at p99 (busy machine, "
-            "no SCHED_FIFO?)", data
+            "no SCHED_FIFO?)" if not skipped else f"{text} (busy machine, no SCHED_FIFO?)", data
         )  # fmt: skip
     return Check("timer", "pass", text, data)
 
@@ -393,7 +405,7 @@ def check_disk(cfg: RthsConfig | None) -> Check:
     while not probe.exists() and probe != probe.parent:
         probe = probe.parent
     steps = round(cfg.loop.duration_s / cfg.step_dt) if cfg is not None else 5000
-    need = steps * BYTES_PER_STEP
+    need = steps * BYTES_PER_STEP + LOG_MARGIN_BYTES
     usage = shutil.disk_usage(probe)
     writable = os.access(probe, os.W_OK)
     runs = usage.free / max(need, 1)

@@ -68,7 +68,7 @@ class LstmParams(BaseModel):
         250, description="steps per TBPTT chunk / per loss window (steps, 2 ms each)"
     )
     warmup_steps: Annotated[int, Field(ge=0, le=1_000_000)] = Field(
-        500, description="windows mode: steps run from zero state before the loss counts"
+        500, description="windows mode: steps run from zero state before the loss counts (steps)"
     )
     grad_clip: Annotated[float, Field(gt=0)] = Field(
         1.0, description="gradient-norm clipping threshold (-)"
@@ -124,7 +124,7 @@ class LstmParams(BaseModel):
         [0.05, 0.2, 0.6], min_length=1, description="linear path pole grid: damping ratios (-)"
     )
     linear_ridge: Annotated[float, Field(ge=0)] = Field(
-        1e-9, description="linear path: ridge factor, relative to the mean of the normal matrix"
+        1e-9, description="linear path: ridge factor, relative to the mean of the normal matrix (-)"
     )
     window: Annotated[int, Field(ge=1, le=100_000)] = Field(
         260, description="windowed mode (the seed's): past inputs re-run per step (steps)"

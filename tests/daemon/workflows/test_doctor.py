@@ -50,7 +50,7 @@ def test_doctor_on_this_machine(capsys: pytest.CaptureFixture[str], tmp_path: Pa
     for name in ("config", "python", "packages", "zenoh", "security", "disk for logs"):
         assert by[name]["status"] == "pass", by[name]
     assert by["clock source"]["data"]["read_ns"] > 0
-    assert by["timer"]["data"]["n"] == 250
+    assert by["timer"]["data"]["n"] == 500
     assert rep["counts"]["fail"] == sum(c["status"] == "fail" for c in rep["checks"])
     assert code == (0 if rep["ok"] else 6)
     # the table form names every check
@@ -170,3 +170,18 @@ def test_doctor_reports_missing_rt_rights() -> None:
     ok = run_doctor(None, "defaults")  # this process: root, every right
     fifo_here = {c.name: c for c in ok.checks}["rt: SCHED_FIFO"]
     assert fifo_here.data["permitted"] is True
+
+
+def test_timer_line_prints_the_percentiles_it_measured() -> None:
+    from daemon.workflows.doctor import _us, check_timer
+
+    c = check_timer(None, n=60)
+    d = c.data
+    assert 0 <= d["late_p50_us"] <= d["late_p99_us"] <= d["max_us"]
+    for label, key in (("p50", "late_p50_us"), ("p99", "late_p99_us"), ("max", "max_us")):
+        assert f"{label} {_us(d[key])}" in c.detail
+    assert "over 60 ticks" in c.detail and "spin 300 µs" in c.detail
+    # the digits that mean something: a sub-µs p99 is not printed as 0
+    assert [_us(v) for v in (0.418, 12.34, 397.4, 1948.2)] == [
+        "0.42 µs", "12.3 µs", "397 µs", "1,948 µs"
+    ]  # fmt: skip
