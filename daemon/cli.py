@@ -21,7 +21,7 @@ __all__ = ["app", "main"]
 
 app = typer.Typer(
     name="rths",
-    help="Real-time hybrid simulation controller: train / suspension bridge / MR damper at 500 Hz.",
+    help="Real-time hybrid simulation: train, suspension bridge, MR damper at 500 Hz.",
     no_args_is_help=False,
     add_completion=False,
     pretty_exceptions_enable=False,

@@ -59,7 +59,9 @@ def generate(
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace existing files.")] = False,
     as_json: JsonOption = False,
 ) -> None:
-    """Write a bench CA (ca.pem, ca.key) and a certificate + key per name (NAME.pem, NAME.key).
+    """Write a bench CA and a certificate and key per name (NAME.pem, NAME.key).
+
+    The CA is ca.pem with its key ca.key.
 
     Each certificate is ECDSA P-256, signed by the CA, usable to listen and to connect (mutual
     TLS). Keys are written mode 0600. Example for a supervisor at 10.0.0.1 and a rig machine at

@@ -41,7 +41,7 @@ def check(
     no_record: NoRecordOption = False,
     as_json: JsonOption = False,
 ) -> None:
-    """Apply every check rths run applies, starting nothing; exit 2 listing every problem.
+    """Apply every check rths run applies, starting nothing (exit 2 on a problem).
 
     The same options as rths run, and the same checks: every field of the configuration, the
     run's length against the route, the LSTM model folder and what it was trained for, the

@@ -105,7 +105,7 @@ def build(
     ] = False,
     as_json: JsonOption = False,
 ) -> None:
-    """Simulate the working conditions (temperatures × damper grades) and write the dataset.
+    """Simulate the working conditions (temperature × damper grade) into a dataset.
 
     Default grid (the config's dataset section): ΔT = −27 … +27 °C in 9 levels × 15 front
     damper grades = 135 conditions at the configured speed (250 km/h), sampled at 500 Hz from
@@ -246,7 +246,7 @@ def info(
     ] = False,
     as_json: JsonOption = False,
 ) -> None:
-    """Print a dataset's manifest summary: conditions, split, grid, hash, feature ranges."""
+    """Print a dataset's manifest: conditions, split, grid, hash, feature ranges."""
     s = dataset_summary(path, verify=verify)
     if as_json:
         typer.echo(json.dumps(s, indent=2))

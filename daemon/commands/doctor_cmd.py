@@ -67,9 +67,11 @@ def doctor(
     ] = 2.0,
     as_json: JsonOption = False,
 ) -> int:
-    """Check this machine for a bench: Python and packages, clock source, real-time rights
-    (SCHED_FIFO, memory lock), CPU isolation and governor, timer lateness, disk for the logs,
-    security of the Zenoh endpoints and certificates, Zenoh reachability, the LSTM model.
+    """Check this machine for a bench: rights, timers, disk, security, Zenoh, model.
+
+    Python and packages, clock source, real-time rights (SCHED_FIFO, memory lock), CPU
+    isolation and governor, timer lateness, disk for the logs, security of the Zenoh
+    endpoints and certificates, Zenoh reachability, the LSTM model.
 
     Each check passes, warns (runs, but with worse timing or protection) or fails (a test
     cannot run as configured). Exit 0 when nothing fails, 6 when a check failed.

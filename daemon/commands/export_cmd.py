@@ -63,7 +63,7 @@ def plot_cmd(
     ] = 2000,
     as_json: JsonOption = False,
 ) -> None:
-    """Draw a log's figures as PNGs: tracking, force, body motion, damper loops, ATS, latency.
+    """Draw a log's figures as PNGs: tracking, force, body, damper loops, ATS, latency.
 
     In OUT: u_ss command vs measured displacement (tracking.png), F_ss (force.png), body
     acceleration and velocity (body.png), the damper's force–displacement and force–velocity

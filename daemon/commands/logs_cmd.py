@@ -215,8 +215,11 @@ def _print_summary(s: LogSummary) -> None:
 
 
 def inspect_log(log: LogArg, as_json: JsonOption = False) -> None:
-    """Summarise a log: run, versions, config, steps, deadline misses, latency p50/p99/p99.9/max
-    per hop and per step, faults and interlocks, peak responses, ATS coefficients at the end.
+    """Summarise a log: run, steps, misses, latency per hop, faults, peaks, ATS.
+
+    The run (id, versions, RT settings, main settings), the file (size, compression, messages
+    per topic), steps and deadline misses, latency p50/p99/p99.9/max per hop and per step
+    (µs), faults and interlocks, peak responses, the ATS coefficients at the end.
 
     A log cut short by a crash is read up to its last complete chunk, with a warning saying
     where it ends. Exit 2 if the file is not an rths MCAP log.
@@ -242,9 +245,11 @@ def recover_log(
     force: Annotated[bool, typer.Option("--force", help="Replace OUT if it exists.")] = False,
     as_json: JsonOption = False,
 ) -> None:
-    """Write a complete MCAP file (summary, indexes) from a log cut short by a crash: every
-    message of every complete chunk, the metadata and the attachments, plus a
-    ``rths.recovery`` record saying where the source ended."""
+    """Write a complete MCAP file from a log cut short by a crash.
+
+    The copy holds every message of every complete chunk, the metadata and the attachments,
+    a summary and indexes, plus an rths.recovery metadata record saying where the source
+    ended."""
     target = out if out is not None else log.with_name(log.stem + ".recovered.mcap")
     with quiet_reader():
         rep = recover(log, target, overwrite=force)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import inspect
 import json
 from pathlib import Path
 from typing import Annotated, Any
@@ -70,7 +69,10 @@ def train(
     ] = False,
     as_json: JsonOption = False,
 ) -> None:
-    """Train the LSTM substructure (2 → 4 features) on a dataset's train/validation splits.
+    """Train the LSTM substructure on a dataset's train and validation splits.
+
+    The network maps the two interface inputs, F_ss and r, to the four outputs u_ss, a_body,
+    v_body and v_bogie.
 
     Hyper-parameters come from the lstm section of --config. Seeded and reproducible for a
     given thread count. A checkpoint is written to --out after every epoch; running the same
@@ -313,12 +315,6 @@ def evaluate(
     )
 
 
-def _help(func: Any) -> str:
-    """The docstring with each paragraph on one line (rich keeps line breaks as typed)."""
-    doc = inspect.cleandoc(func.__doc__ or "")
-    return "\n\n".join(" ".join(p.split()) for p in doc.split("\n\n"))
-
-
 def register(app: typer.Typer) -> None:
-    app.command("train", help=_help(train))(train)
-    app.command("evaluate", help=_help(evaluate))(evaluate)
+    app.command("train")(train)
+    app.command("evaluate")(evaluate)

@@ -242,9 +242,9 @@ def info(
         int, typer.Option("--rows", help="Bridge modes listed in the table (not in --json).")
     ] = 20,
 ) -> None:
-    """Modal frequencies (Hz) of the car and the bridge, the bridge's first mode shapes, parameters.
+    """Modal frequencies (Hz) of the car and the bridge, mode shapes, parameters.
 
-    The bridge keeps the modes [bridge] n_modes / cutoff_hz of the configuration selects; the
+    The bridge keeps the modes bridge.n_modes / bridge.cutoff_hz of the configuration select; the
     shapes are sampled every --shape-step metres from the start of the deck.
     """
     cfg = load_config(config)

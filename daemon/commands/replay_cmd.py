@@ -236,12 +236,12 @@ def replay_cmd(
     ] = 0.0,
     as_json: JsonOption = False,
 ) -> None:
-    """Re-publish a log on Zenoh with its recorded timing (as ros2 bag play), or re-simulate it.
+    """Re-publish a log on Zenoh with its recorded timing, or re-simulate it.
 
-    Each MCAP channel /rths/NAME goes to rths_replay/RUN_ID/log/NAME: the record's JSON, with
-    its log_time (u64 little-endian ns) as the attachment. The Zenoh session is a peer on
-    loopback with no multicast scouting unless the \\[zenoh] section of --config says
-    otherwise. On a terminal: space pauses and resumes, s publishes the next message while
+    As ros2 bag play: each MCAP channel /rths/NAME goes to rths_replay/RUN_ID/log/NAME: the
+    record's JSON, with its log_time (u64 little-endian ns) as the attachment. The Zenoh session
+    is a peer on loopback with no multicast scouting unless the \\[zenoh] section of --config
+    says otherwise. On a terminal: space pauses and resumes, s publishes the next message while
     paused, q quits.
 
     With --resimulate nothing is published: the run's numerical substructure (the physics model
@@ -314,7 +314,7 @@ def diff_cmd(
     ] = 0.0,
     as_json: JsonOption = False,
 ) -> int:
-    """Compare two logs step by step: deviation per signal, and the steps only one log holds.
+    """Compare two logs step by step: deviation per signal, steps in one log only.
 
     Steps are matched by index. Per signal: the largest absolute deviation and its step, that
     deviation relative to A's peak, the RMS deviation, and the first step where the logs

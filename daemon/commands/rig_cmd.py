@@ -31,8 +31,10 @@ def _fmt(v: Any) -> str:
 
 @rig_app.command("list")
 def list_backends(as_json: JsonOption = False) -> None:
-    """The rig backends (chosen by rig.backend), their settings with units and defaults, and
-    the interlock limits every backend enforces."""
+    """List the rig backends, their settings with units, and the interlock limits.
+
+    The backend is chosen by rig.backend; each setting is shown with its default and unit,
+    and the interlock limits are those every backend enforces."""
     from daemon.rig.registry import describe_backends, describe_interlocks
 
     backends = describe_backends()

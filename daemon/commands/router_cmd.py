@@ -91,7 +91,7 @@ def router(
     ] = None,
     as_json: JsonOption = False,
 ) -> int:
-    """Run a Zenoh router (from this package, no zenohd needed) until Ctrl-C or SIGTERM.
+    """Run a Zenoh router from this package (no zenohd) until Ctrl-C or SIGTERM.
 
     Takes the config's zenoh.tls and zenoh.access_control settings; multicast scouting stays
     off. Processes reach it through zenoh.routers in their config (zenoh.mode = "client"

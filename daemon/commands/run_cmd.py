@@ -158,7 +158,7 @@ def run(
     ] = None,
     as_json: JsonOption = False,
 ) -> int:
-    """Run one real-time hybrid test: start every node, pace the steps, record, stop safely."""
+    """Run one real-time hybrid test: start the nodes, pace, record, stop safely."""
     return _run(
         config=config,
         duration=duration,
@@ -185,7 +185,11 @@ def node(
         ),
     ] = None,
 ) -> int:
-    """Start one node of a run (for nodes on other machines); it serves one run, then exits."""
+    """Start one node of a run whose supervisor runs elsewhere; it serves one run.
+
+    For nodes on other machines (loop.spawn lists the ones rths run starts itself); the node
+    exits when its run ends.
+    """
     from daemon.loop.node import run_node
     from daemon.loop.nodes import node_class
     from messages.keys import validate_run_id
@@ -220,7 +224,7 @@ def node(
 
 
 _RUN_HELP = (
-    "Run one real-time hybrid test: start every node, pace the steps, record, stop safely.\n\n"
+    "Run one real-time hybrid test: start the nodes, pace, record, stop safely.\n\n"
     "With no options: a short virtual test (10 s of the crossing at 500 Hz) on the bundled "
     "defaults, logged to runs/<run_id>.mcap (node logs in runs/<run_id>.logs/).\n\n"
     "Exit codes: 0 a clean run, 2 bad input (nothing started), 3 a node did not come up, "
