@@ -7,6 +7,7 @@ traceback and sets the exit code named in :mod:`daemon.errors`.
 
 from __future__ import annotations
 
+import errno
 import sys
 from types import ModuleType
 
@@ -18,6 +19,12 @@ from daemon.commands.console import err_console, print_error
 from daemon.errors import ExitCode, RthsError
 
 __all__ = ["app", "main"]
+
+_CANNOT_WRITE = frozenset(
+    {errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM, errno.EFBIG}
+)
+"""OSError numbers that say where a command writes is full or closed to it: reported as an
+input error naming the file, not as a bug."""
 
 app = typer.Typer(
     name="rths",
@@ -71,6 +78,14 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         err_console.print("interrupted")
         code = int(ExitCode.INTERRUPTED)
+    except OSError as exc:
+        if exc.errno not in _CANNOT_WRITE:
+            raise
+        # the commands check their outputs before any work; this is a disk that filled up or
+        # a permission that changed while they wrote
+        where = f"{exc.filename}: " if exc.filename else ""
+        print_error(f"cannot write {where}{exc.strerror or exc}")
+        code = int(ExitCode.USAGE)
     except Exception as exc:  # click usage errors and the like
         click_exceptions = _click_exceptions()
         if isinstance(exc, click_exceptions.NoArgsIsHelpError):

@@ -173,3 +173,24 @@ def test_nothing_was_written_where_a_run_was_refused(
     assert main(["run", "--duration", "99"]) == 2  # longer than the route
     assert "--duration (loop.duration_s) = 99.0: longer than the route" in capsys.readouterr().err
     assert not (tmp_path / "runs").exists()
+
+
+def test_a_disk_that_fills_while_writing_is_reported_not_a_traceback(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import daemon.commands.export_cmd as export_cmd
+
+    def full(*args: object, **kw: object) -> None:
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(tmp_path / "x.csv"))
+
+    monkeypatch.setattr(export_cmd, "export_log", full)
+    assert main(["export", str(_log(tmp_path)), "-o", str(tmp_path / "x.csv")]) == 2
+    err = capsys.readouterr().err
+    assert err == f"error: cannot write {tmp_path / 'x.csv'}: No space left on device\n"
+
+    def bug(*args: object, **kw: object) -> None:
+        raise FileNotFoundError(errno.ENOENT, "No such file or directory", "/internal/path")
+
+    monkeypatch.setattr(export_cmd, "export_log", bug)
+    with pytest.raises(FileNotFoundError):  # not a user's mistake: the traceback stays
+        main(["export", str(_log(tmp_path)), "-o", str(tmp_path / "x.csv")])

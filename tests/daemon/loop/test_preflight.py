@@ -106,3 +106,34 @@ def test_record_path_for() -> None:
     off = config_from_mapping({"record": {"enabled": False}})
     assert record_path_for(off, True, "r1") is None
     assert pf.run_steps(cfg) == 5000
+
+
+@pytest.fixture
+def small_tmpfs(tmp_path: Path):
+    """A 200 kB tmpfs (root only; skipped where mounting is not allowed)."""
+    import os
+    import subprocess
+
+    if os.geteuid() != 0 or shutil.which("mount") is None:
+        pytest.skip("mounting a tmpfs needs root")
+    mnt = tmp_path / "small"
+    mnt.mkdir()
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=200k", "tmpfs", str(mnt)],
+                       capture_output=True, text=True)  # fmt: skip
+    if r.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {r.stderr.strip()}")
+    try:
+        yield mnt
+    finally:
+        subprocess.run(["umount", str(mnt)], check=False)
+
+
+def test_a_real_small_disk_is_refused(
+    small_tmpfs: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from daemon.cli import main
+
+    assert main(["run", "--duration", "6", "--record", str(small_tmpfs / "x.mcap")]) == 2
+    err = " ".join(capsys.readouterr().err.split())
+    assert f"kB free in {small_tmpfs}, a 3000-step run's logs need about 1.9 MB" in err
+    assert list(small_tmpfs.iterdir()) == []
