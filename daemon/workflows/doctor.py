@@ -30,6 +30,7 @@ import numpy as np
 
 from daemon.loop.preflight import LOG_BYTES_PER_STEP as BYTES_PER_STEP
 from daemon.loop.preflight import LOG_MARGIN_BYTES
+from daemon.store.paths import unwritable
 
 if TYPE_CHECKING:
     from daemon.config.root import RthsConfig
@@ -407,7 +408,8 @@ def check_disk(cfg: RthsConfig | None) -> Check:
     steps = round(cfg.loop.duration_s / cfg.step_dt) if cfg is not None else 5000
     need = steps * BYTES_PER_STEP + LOG_MARGIN_BYTES
     usage = shutil.disk_usage(probe)
-    writable = os.access(probe, os.W_OK)
+    problem = unwritable(path.resolve(), folder=False)  # a probe file: what a run will meet
+    writable = problem is None
     runs = usage.free / max(need, 1)
     data = {
         "folder": str(folder),
@@ -425,7 +427,7 @@ def check_disk(cfg: RthsConfig | None) -> Check:
     if rec is not None and not rec.enabled:
         return Check("disk for logs", "pass", f"recording off ([record] enabled = false); {text}")
     if not writable:
-        return Check("disk for logs", "fail", f"{probe} is not writable by this user", data)
+        return Check("disk for logs", "fail", f"{folder}: not writable: {problem}", data)
     if runs < 1:
         return Check("disk for logs", "fail", f"{text}: not enough for one run", data)
     if runs < 10:

@@ -107,6 +107,10 @@ def test_cpu_and_disk_checks_flag_impossible_settings(tmp_path: Path) -> None:
         assert c.status == "pass"
     else:
         assert c.status == "fail" and "not writable" in c.detail
+    # what no permission bit tells, root included: a folder that takes no file
+    cfg = config_from_mapping({"record": {"path": "/proc/rths-nope/{run_id}.mcap"}})
+    c = check_disk(cfg)
+    assert c.status == "fail" and "not writable: /proc/rths-nope cannot be created" in c.detail
 
 
 def _without_rights(code: str, rtprio: int, memlock: str) -> subprocess.CompletedProcess[str]:
