@@ -195,7 +195,7 @@ def run_loop(
         raise InputError(f"--run-id: {exc}") from None
     record_path = record_path_for(cfg, record, rid)
     preflight(cfg, source, record_path=record_path)
-    try:  # preflight probed the folder; a failure now is a race or a full disk
+    try:  # preflight probed the folder; a failure here is a race or a full disk
         if record_path is not None:
             record_path.parent.mkdir(parents=True, exist_ok=True)
             logs_dir = record_path.with_name(record_path.stem + ".logs")

@@ -1,6 +1,6 @@
 """The command line's contract for a user's mistake: exit 2, the path and the reason, no
-traceback. Each case is one of the inputs that used to end in a traceback (a damaged dataset,
-inf in a config, a log or output folder that cannot be written)."""
+traceback: a damaged dataset, inf or nan or an absurd number in a config, a log or output
+folder that cannot be created or written."""
 
 from __future__ import annotations
 
