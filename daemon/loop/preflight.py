@@ -35,6 +35,7 @@ __all__ = [
     "expected_log_bytes",
     "preflight",
     "record_path_for",
+    "run_steps",
 ]
 
 LOG_BYTES_PER_STEP = 300
