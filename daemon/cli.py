@@ -7,22 +7,28 @@ traceback and sets the exit code named in :mod:`daemon.errors`.
 
 from __future__ import annotations
 
+import errno
 import sys
 from types import ModuleType
 
 import typer
-from rich.markup import escape
 
 from daemon import __version__
 from daemon.commands import register_all
-from daemon.commands.console import err_console
+from daemon.commands.console import err_console, print_error
 from daemon.errors import ExitCode, RthsError
 
 __all__ = ["app", "main"]
 
+_CANNOT_WRITE = frozenset(
+    {errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM, errno.EFBIG}
+)
+"""OSError numbers that say where a command writes is full or closed to it: reported as an
+input error naming the file, not as a bug."""
+
 app = typer.Typer(
     name="rths",
-    help="Real-time hybrid simulation controller: train / suspension bridge / MR damper at 500 Hz.",
+    help="Real-time hybrid simulation: train, suspension bridge, MR damper at 500 Hz.",
     no_args_is_help=False,
     add_completion=False,
     pretty_exceptions_enable=False,
@@ -62,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         rv = app(args=argv, standalone_mode=False)
     except RthsError as exc:
-        err_console.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False)
+        print_error(str(exc))
         code = int(exc.exit_code)
     except typer.Exit as exc:
         code = int(exc.exit_code)
@@ -72,6 +78,14 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         err_console.print("interrupted")
         code = int(ExitCode.INTERRUPTED)
+    except OSError as exc:
+        if exc.errno not in _CANNOT_WRITE:
+            raise
+        # the commands check their outputs before any work; this is a disk that filled up or
+        # a permission that changed while they wrote
+        where = f"{exc.filename}: " if exc.filename else ""
+        print_error(f"cannot write {where}{exc.strerror or exc}")
+        code = int(ExitCode.USAGE)
     except Exception as exc:  # click usage errors and the like
         click_exceptions = _click_exceptions()
         if isinstance(exc, click_exceptions.NoArgsIsHelpError):

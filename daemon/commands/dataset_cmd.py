@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
+from rich.markup import escape
 from rich.progress import (
     BarColumn,
     DownloadColumn,
@@ -120,7 +121,7 @@ def build(
     ] = False,
     as_json: JsonOption = False,
 ) -> None:
-    """Simulate the working conditions (temperatures × damper grades) and write the dataset.
+    """Simulate the working conditions (temperature × damper grade) into a dataset.
 
     Default grid (the config's dataset section): ΔT = −27 … +27 °C in 9 levels × 15 front
     damper grades = 135 conditions at the configured speed (250 km/h), sampled at 500 Hz from
@@ -195,7 +196,9 @@ def build(
             )
         )
         return
-    head = Table(title=f"dataset {res.path}" + ("" if res.written else " (already there)"))
+    head = Table(
+        title=f"dataset {escape(str(res.path))}" + ("" if res.written else " (already there)")
+    )
     head.add_column("item")
     head.add_column("value")
     sizes = ", ".join(f"{k} {len(v)}" for k, v in m["split"].items())
@@ -260,12 +263,12 @@ def info(
     ] = False,
     as_json: JsonOption = False,
 ) -> None:
-    """Print a dataset's manifest summary: conditions, split, grid, hash, feature ranges."""
+    """Print a dataset's manifest: conditions, split, grid, hash, feature ranges."""
     s = dataset_summary(path, verify=verify)
     if as_json:
         typer.echo(json.dumps(s, indent=2))
         return
-    table = Table(title=f"dataset {path}")
+    table = Table(title=f"dataset {escape(str(path))}")
     table.add_column("item")
     table.add_column("value")
     table.add_row("format", f"{s['format']} v{s['format_version']}")
@@ -278,7 +281,7 @@ def info(
         table.add_row("imported from", f"{s['origin'].get('format')}: {files}")
     sizes = ", ".join(f"{k} {v}" for k, v in s["split_sizes"].items())
     table.add_row(
-        "conditions", f"{s['n_conditions']} ({sizes})" + (" [quick]" if s["quick"] else "")
+        "conditions", f"{s['n_conditions']} ({sizes})" + (r" \[quick]" if s["quick"] else "")
     )
     table.add_row(
         "steps each", f"{s['n_steps']} × {s['dt_s'] * 1e3:g} ms = {s['duration_s']:.2f} s"

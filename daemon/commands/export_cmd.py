@@ -7,9 +7,10 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
+from rich.markup import escape
 from rich.table import Table
 
-from daemon.commands.console import console, err_console
+from daemon.commands.console import console, print_warning
 from daemon.commands.logs_cmd import LogArg, progress_bar, quiet_reader
 from daemon.commands.options import JsonOption
 from daemon.errors import InputError
@@ -17,6 +18,7 @@ from daemon.log.columns import sim_time_window
 from daemon.log.export import FORMATS, export_log
 from daemon.log.plot import PLOT_FORMATS, plot_log
 from daemon.log.reader import LogReader
+from daemon.store.paths import check_output
 
 __all__ = ["EndOption", "StartOption", "TopicsOption", "register", "split_topics"]
 
@@ -53,7 +55,7 @@ def split_topics(values: list[str] | None) -> list[str] | None:
 
 def _warn(messages: list[str]) -> None:
     for m in messages:
-        err_console.print(f"[yellow]warning:[/] {m}", highlight=False)
+        print_warning(m)
 
 
 def _window(reader: LogReader, start: float | None, end: float | None, quiet: bool) -> Any:
@@ -99,6 +101,7 @@ def plot_cmd(
     f = fmt.lower()
     if f not in PLOT_FORMATS:
         raise InputError(f"unknown --format {fmt!r}; choose one of {', '.join(PLOT_FORMATS)}")
+    check_output(out, "--out", folder=True)
     with quiet_reader():
         reader = LogReader(log)
         start_ns, end_ns = _window(reader, start, end, as_json)
@@ -110,10 +113,10 @@ def plot_cmd(
     if as_json:
         typer.echo(json.dumps(rep.as_dict(), indent=2))
     else:
-        tab = Table(title=f"figures of {log}", title_justify="left")
+        tab = Table(title=f"figures of {escape(str(log))}", title_justify="left")
         tab.add_column("file")
         for f in rep.files:
-            tab.add_row(f)
+            tab.add_row(escape(f))
         console.print(tab)
         dl = "–" if rep.deadline_us is None else f"{rep.deadline_us:.0f} µs ({rep.deadline_source})"
         console.print(
@@ -169,6 +172,7 @@ def export_cmd(
     result) as structs; it is built in memory (about 8 bytes per value).
     """
     f = _format_of(fmt, out)
+    check_output(out, "--out")
     with quiet_reader():
         reader = LogReader(log)
         start_ns, end_ns = _window(reader, start, end, as_json)
@@ -180,11 +184,11 @@ def export_cmd(
     if as_json:
         typer.echo(json.dumps(rep.as_dict(), indent=2))
     else:
-        tab = Table(title=f"exported {rep.path} ({rep.format})", title_justify="left")
+        tab = Table(title=f"exported {escape(str(rep.path))} ({rep.format})", title_justify="left")
         tab.add_column("topic")
         tab.add_column("rows", justify="right")
         for t, n in rep.rows_by_topic.items():
-            tab.add_row(t, str(n))
+            tab.add_row(escape(t), str(n))
         tab.add_row("[bold]total[/]", f"[bold]{rep.rows}[/]")
         console.print(tab)
         console.print(f"{len(rep.columns)} columns, {rep.bytes / 1e6:.2f} MB")

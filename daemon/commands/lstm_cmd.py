@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import inspect
 import json
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
+from rich.markup import escape
 from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
@@ -40,6 +40,7 @@ def _progress() -> Progress:
         TimeRemainingColumn(),
         console=err_console,
         transient=False,
+        disable=not err_console.is_terminal,  # no bars, nor their blank lines, in a pipe
     )
 
 
@@ -68,7 +69,10 @@ def train(
     ] = False,
     as_json: JsonOption = False,
 ) -> None:
-    """Train the LSTM substructure (2 → 4 features) on a dataset's train/validation splits.
+    """Train the LSTM substructure on a dataset's train and validation splits.
+
+    The network maps the two interface inputs, F_ss and r, to the four outputs u_ss, a_body,
+    v_body and v_bogie.
 
     Hyper-parameters come from the lstm section of --config. Seeded and reproducible for a
     given thread count. A checkpoint is written to --out after every epoch; running the same
@@ -100,7 +104,9 @@ def train(
 
     def on_start(ds: Any, first_epoch: int) -> None:
         if first_epoch > 1:
-            err_console.print(f"resuming from the checkpoint in {out} at epoch {first_epoch}")
+            err_console.print(
+                escape(f"resuming from the checkpoint in {out} at epoch {first_epoch}")
+            )
         tasks["epochs"] = progress.add_task(
             "epochs", total=params.max_epochs, completed=first_epoch - 1
         )
@@ -137,7 +143,9 @@ def train(
         )
     except KeyboardInterrupt:
         progress.stop()
-        err_console.print(f"interrupted: run the same command to resume from {out}/checkpoint.pt")
+        err_console.print(
+            escape(f"interrupted: run the same command to resume from {out}/checkpoint.pt")
+        )
         raise
     finally:
         if "steps" in tasks:  # the per-epoch bar has done its job
@@ -160,7 +168,9 @@ def train(
             )
         )
         return
-    table = Table(title=f"model {outcome.model_dir} — validation split, selected epoch")
+    table = Table(
+        title=f"model {escape(str(outcome.model_dir))} — validation split, selected epoch"
+    )
     for col in ("output", "r min", "r mean", "R² min", "±5 %", "±10 %"):
         table.add_column(col, justify="right")
     for name in OUTPUT_FEATURES:
@@ -301,16 +311,10 @@ def evaluate(
         f"{lstm['max_abs_diff_vs_full_sequence_normalised']:.1e} (float64 pass), "
         f"{lstm['max_abs_diff_vs_full_sequence_float32_normalised']:.1e} (float32 pass, "
         f"whose rounding alone is {lstm['full_sequence_float32_vs_float64_normalised']:.1e}); "
-        f"report {Path(out) / 'report.json'}"
+        f"report {escape(str(Path(out) / 'report.json'))}"
     )
 
 
-def _help(func: Any) -> str:
-    """The docstring with each paragraph on one line (rich keeps line breaks as typed)."""
-    doc = inspect.cleandoc(func.__doc__ or "")
-    return "\n\n".join(" ".join(p.split()) for p in doc.split("\n\n"))
-
-
 def register(app: typer.Typer) -> None:
-    app.command("train", help=_help(train))(train)
-    app.command("evaluate", help=_help(evaluate))(evaluate)
+    app.command("train")(train)
+    app.command("evaluate")(evaluate)

@@ -13,6 +13,7 @@ from typing import Annotated, Any
 
 import numpy as np
 import typer
+from rich.markup import escape
 from rich.table import Table
 
 from daemon.commands.console import console, err_console
@@ -241,9 +242,9 @@ def info(
         int, typer.Option("--rows", help="Bridge modes listed in the table (not in --json).")
     ] = 20,
 ) -> None:
-    """Modal frequencies (Hz) of the car and the bridge, the bridge's first mode shapes, parameters.
+    """Modal frequencies (Hz) of the car and the bridge, mode shapes, parameters.
 
-    The bridge keeps the modes [bridge] n_modes / cutoff_hz of the configuration selects; the
+    The bridge keeps the modes bridge.n_modes / bridge.cutoff_hz of the configuration select; the
     shapes are sampled every --shape-step metres from the start of the deck.
     """
     cfg = load_config(config)
@@ -263,7 +264,7 @@ def info(
     else:
         _print_tables(data, rows)
     if plot is not None:
-        err_console.print(f"mode shapes saved to {plot}")
+        err_console.print(escape(f"mode shapes saved to {plot}"))
 
 
 def register(app: typer.Typer) -> None:

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.markup import escape
 
 from daemon.commands.console import console, err_console
 from daemon.commands.options import ConfigOption, JsonOption
@@ -44,7 +45,7 @@ def _run(*, config: Path | None, listen: list[str], connect: list[str], as_json:
         else:
             sec = "TLS" + (" + access control" if rep.access_control else "") if rep.tls else ""
             err_console.print(
-                f"router [bold]{rep.zid}[/] listening on {', '.join(rep.listen)}"
+                f"router [bold]{rep.zid}[/] listening on {escape(', '.join(rep.listen))}"
                 + (f" ({sec})" if sec else "")
                 + " — Ctrl-C to stop",
                 highlight=False,
@@ -90,7 +91,7 @@ def router(
     ] = None,
     as_json: JsonOption = False,
 ) -> int:
-    """Run a Zenoh router (from this package, no zenohd needed) until Ctrl-C or SIGTERM.
+    """Run a Zenoh router from this package (no zenohd) until Ctrl-C or SIGTERM.
 
     Takes the config's zenoh.tls and zenoh.access_control settings; multicast scouting stays
     off. Processes reach it through zenoh.routers in their config (zenoh.mode = "client"

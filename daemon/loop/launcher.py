@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
 from daemon.errors import ExitCode, InputError
-from daemon.loop.preflight import check_record_path, preflight
+from daemon.loop.preflight import preflight, record_path_for
 from daemon.loop.supervisor import RunOutcome, StopFlags, Supervisor
 from daemon.transport.session import resolve_listen
 from messages.codes import Reason
@@ -192,14 +192,12 @@ def run_loop(
         rid = validate_run_id(run_id) if run_id is not None else new_run_id()
     except ValueError as exc:
         raise InputError(f"--run-id: {exc}") from None
-    preflight(cfg, source)
-    record_path = _record_path(cfg, record, rid)
-    logs_dir = _logs_dir(record_path, rid)
+    record_path = record_path_for(cfg, record, rid)
+    preflight(cfg, source, record_path=record_path)
+    logs_dir, cfg_json = _prepare_files(cfg, record_path, rid)
+    cfg_path = logs_dir / "config.json"
     listen = resolve_listen(cfg.zenoh.listen)
     connect = list(cfg.zenoh.connect) if cfg.zenoh.connect is not None else listen
-    cfg_json = json.dumps(cfg.model_dump(mode="json"), indent=2)
-    cfg_path = logs_dir / "config.json"
-    cfg_path.write_text(cfg_json, encoding="utf-8")
     recorder = _start_recorder(record_path, rid, cfg, listen, cfg_json)
     flags = flags or StopFlags()
     children: dict[str, Child] = {}
@@ -224,27 +222,25 @@ def run_loop(
     return RunResult(outcome, record_path, logs_dir, stats, codes, tails, cfg)
 
 
-def _record_path(cfg: RthsConfig, record: Path | bool | None, run_id: str) -> Path | None:
-    """Where the run's log goes (checked, its folder made), or None for no log."""
-    if record is True:
-        path = Path(cfg.record.path.replace("{run_id}", run_id)) if cfg.record.enabled else None
-    elif isinstance(record, Path):
-        path = record
-    else:
-        path = None
-    if path is not None:
-        check_record_path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-    return path
+def _prepare_files(cfg: RthsConfig, record_path: Path | None, run_id: str) -> tuple[Path, str]:
+    """The folders of the log and of the processes' own logs, and the run's ``config.json``.
 
-
-def _logs_dir(record_path: Path | None, run_id: str) -> Path:
-    """The folder of the processes' own logs: beside the MCAP, or a temporary one."""
-    if record_path is None:
-        return Path(tempfile.mkdtemp(prefix=f"rths-{run_id}-"))
-    logs = record_path.with_name(record_path.stem + ".logs")
-    logs.mkdir(parents=True, exist_ok=True)
-    return logs
+    Returns the logs folder (beside the MCAP, or a temporary one) and the configuration JSON.
+    """
+    try:  # preflight probed the folder; a failure here is a race or a full disk
+        if record_path is not None:
+            record_path.parent.mkdir(parents=True, exist_ok=True)
+            logs_dir = record_path.with_name(record_path.stem + ".logs")
+            logs_dir.mkdir(parents=True, exist_ok=True)
+        else:
+            logs_dir = Path(tempfile.mkdtemp(prefix=f"rths-{run_id}-"))
+        cfg_json = json.dumps(cfg.model_dump(mode="json"), indent=2)
+        (logs_dir / "config.json").write_text(cfg_json, encoding="utf-8")
+    except OSError as exc:
+        where = exc.filename or (record_path.parent if record_path else tempfile.gettempdir())
+        why = exc.strerror or exc
+        raise InputError(f"cannot write the run's files in {where}: {why}") from None
+    return logs_dir, cfg_json
 
 
 def _start_recorder(

@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from rich.markup import escape
 from rich.table import Table
 
 if TYPE_CHECKING:
@@ -98,7 +99,7 @@ def summary_table(s: dict[str, Any]) -> Table:
     t.add_column("what", style="bold")
     t.add_column("value")
     st = s["steps"]
-    t.add_row("outcome", s["message"])
+    t.add_row("outcome", escape(s["message"]))
     t.add_row(
         "steps",
         f"{st['ticked']:,} of {st['planned']:,} at {s['rate_hz']:g} Hz "
@@ -149,9 +150,10 @@ def summary_table(s: dict[str, Any]) -> Table:
             f"{st['missing_outputs']} never came, {st['late_arrivals']} came after their step "
             "was recorded",
         )
-    t.add_row("log", s["log"] or "(not recorded)")
-    t.add_row("node logs", s["logs_dir"])
+    t.add_row("log", escape(s["log"]) if s["log"] else "(not recorded)")
+    t.add_row("node logs", escape(s["logs_dir"]))
     rec = s["recorder"]
     if rec is not None and (rec["steps_dropped"] or rec["error"]):
-        t.add_row("recorder", f"[red]{rec['steps_dropped']} dropped; {rec['error'] or ''}[/]")
+        why = escape(rec["error"] or "")
+        t.add_row("recorder", f"[red]{rec['steps_dropped']} dropped; {why}[/]")
     return t

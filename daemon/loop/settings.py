@@ -70,7 +70,7 @@ class LoopConfig(Params):
         le=5_000.0,
         description="the clock sleeps until this long before a slot, then spins (µs)",
     )
-    abort_consecutive: Annotated[int, Field(ge=1)] = Field(
+    abort_consecutive: Annotated[int, Field(ge=1, le=1_000_000)] = Field(
         25, description="abort after this many deadline misses in a row (-): 50 ms at 500 Hz"
     )
     abort_ratio: Annotated[float, Field(gt=0, le=1)] = Field(
@@ -81,7 +81,7 @@ class LoopConfig(Params):
         description="a completed run with more (misses + skipped slots) / steps than this is "
         "degraded, exit 7 (-)",
     )
-    hang_steps: Annotated[int, Field(ge=2)] | None = Field(
+    hang_steps: Annotated[int, Field(ge=2, le=1_000_000)] | None = Field(
         None,
         description=(
             "a process silent this many steps while its token stays (a hang) is a fault, "
@@ -90,16 +90,20 @@ class LoopConfig(Params):
         ),
     )
     ratio_window_s: Positive = Field(
-        1.0, description="window of the miss ratio (s of steps); checked once the window is full"
+        1.0,
+        le=3600.0,
+        description="window of the miss ratio (s of steps); checked once the window is full",
     )
     safe_stop_ramp_s: Positive = Field(
         0.5, le=60.0, description="safe stop: actuator ramp to neutral, current to zero (s)"
     )
     startup_timeout_s: Positive = Field(
-        60.0, description="how long the supervisor waits for every node to come up (s)"
+        60.0, le=3600.0, description="how long the supervisor waits for every node to come up (s)"
     )
     shutdown_timeout_s: Positive = Field(
-        5.0, description="graceful shutdown: how long children get to exit before a kill (s)"
+        5.0,
+        le=600.0,
+        description="graceful shutdown: how long children get to exit before a kill (s)",
     )
     spawn: list[LoopNodeName] = Field(
         default_factory=lambda: list(LOOP_NODES),
@@ -109,7 +113,7 @@ class LoopConfig(Params):
         ),
     )
     status_interval_s: Positive = Field(
-        0.25, description="period of each node's status message (s)"
+        0.25, le=60.0, description="period of each node's status message (s)"
     )
 
     @field_validator("spawn")
@@ -177,7 +181,7 @@ class RtConfig(Params):
         False, description="lock the processes' memory (mlockall; needs CAP_IPC_LOCK)"
     )
     switch_interval_s: Positive | None = Field(
-        0.0005, description="sys.setswitchinterval: longest GIL hold between threads (s)"
+        0.0005, le=1.0, description="sys.setswitchinterval: longest GIL hold between threads (s)"
     )
 
 
