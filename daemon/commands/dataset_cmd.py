@@ -29,8 +29,7 @@ from daemon.config.root import load_config
 __all__ = ["dataset_summary", "register"]
 
 dataset_app = typer.Typer(
-    help="Build the LSTM's training dataset from the physics model, import or export one, "
-    "or describe one.",
+    help="Build the LSTM's training dataset, import or export one, or describe one.",
     no_args_is_help=True,
 )
 
@@ -351,7 +350,7 @@ def import_cmd(
     ] = False,
     as_json: JsonOption = False,
 ) -> None:
-    """Import another simulator's results as a dataset that rths train and evaluate read.
+    """Import another simulator's results as a dataset for rths train and evaluate.
 
     Per step: inputs f_ss (N, the force held over the step, F_ss(k-1)) and irregularity (m),
     outputs u_ss (m), a_body (m/s²), v_body (m/s), v_bogie (m/s); optional time (s) or step,

@@ -87,7 +87,7 @@ def plot_cmd(
     ] = 200,
     as_json: JsonOption = False,
 ) -> None:
-    """Draw a log's figures as PNG, PDF or SVG: tracking, force, body, damper loops, ATS, latency.
+    """Draw a log's figures as PNG, PDF or SVG: tracking, force, body, damper, ATS.
 
     In OUT, each as NAME.FORMAT: u_ss target (solid), ATS command (dash-dot) and measured
     displacement (dashed) in tracking, F_ss and the damper current in force, body acceleration
@@ -159,7 +159,7 @@ def export_cmd(
     force: Annotated[bool, typer.Option("--force", help="Replace OUT if it exists.")] = False,
     as_json: JsonOption = False,
 ) -> None:
-    """Export a log's records to CSV, Parquet or MATLAB, with topic and time-range filters.
+    """Export a log's records to CSV, Parquet or MATLAB, by topic and time range.
 
     One row per message, one column per record field (SI units, as the log's JSON schemas
     say; log_time_ns is the MCAP log time); the step records by default. With several topics a

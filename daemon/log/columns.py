@@ -28,6 +28,7 @@ from messages.records import RECORD_CLASSES, STEP_TOPIC
 
 __all__ = [
     "FIELDS",
+    "LOG_TIME",
     "SIGNALS",
     "STEP_FIELDS",
     "TIMING",
@@ -73,6 +74,10 @@ def _fields_of(cls: type) -> dict[str, FieldInfo]:
     return out
 
 
+LOG_TIME = FieldInfo(
+    "log_time_ns", "int", "ns", "MCAP log time of the message (wall clock, time.time_ns())", False
+)
+"""The column every export adds: when the message was logged."""
 FIELDS: dict[str, dict[str, FieldInfo]] = {t: _fields_of(c) for t, c in RECORD_CLASSES.items()}
 """Topic → field name → :class:`FieldInfo`, in the record's field order."""
 STEP_FIELDS: tuple[str, ...] = tuple(FIELDS[STEP_TOPIC])

@@ -37,13 +37,12 @@ from pathlib import Path
 from typing import Any
 
 from daemon.errors import InputError
-from daemon.log.columns import FieldInfo, topic_fields
+from daemon.log.columns import LOG_TIME, FieldInfo, topic_fields
 from daemon.log.reader import LogReader, UnknownTopicError
 from messages.records import RECORD_CLASSES, STEP_TOPIC
 
 __all__ = [
     "FORMATS",
-    "LOG_TIME",
     "ExportDependencyError",
     "ExportReport",
     "csv_header",
@@ -52,10 +51,6 @@ __all__ = [
 ]
 
 FORMATS: tuple[str, ...] = ("csv", "parquet", "mat")
-LOG_TIME = FieldInfo(
-    "log_time_ns", "int", "ns", "MCAP log time of the message (wall clock, time.time_ns())", False
-)
-"""The column every export adds: when the message was logged."""
 _ROW_GROUP = 65_536
 _ARROW_BATCH = 4096  # rows turned from Python values into Arrow columns at a time
 

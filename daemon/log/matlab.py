@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from daemon import __version__
-from daemon.log.columns import FIELDS, FieldInfo
+from daemon.log.columns import FIELDS, LOG_TIME, FieldInfo
 from daemon.log.reader import LogReader
 from messages.records import ATTACH_CONFIG, ATTACH_MANIFEST
 
@@ -118,8 +118,6 @@ class _Columns:
 
     def struct(self) -> dict[str, Any]:
         """The topic's struct: a column per field, then ``units`` and ``description``."""
-        from daemon.log.export import LOG_TIME
-
         self._flush()
         out: dict[str, Any] = {}
         every = {LOG_TIME.name: LOG_TIME, **self.info}
