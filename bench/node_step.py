@@ -32,13 +32,13 @@ from _timing import latency_stats
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from daemon.config.root import load_config  # noqa: E402
-from daemon.loop.node import ClockInput  # noqa: E402
-from daemon.loop.nodes import node_class  # noqa: E402
-from daemon.loop.rt import apply_rt, freeze_gc, thaw_gc  # noqa: E402
-from messages.definitions import ControllerOutput, NumericalOutput, RigOutput  # noqa: E402
-from messages.keys import CONTROLLER, NUMERICAL, RIG  # noqa: E402
-from messages.wire import Decoder, Encoder  # noqa: E402
+from daemon.config.root import load_config
+from daemon.loop.node import ClockInput
+from daemon.loop.nodes import node_class
+from daemon.loop.rt import apply_rt, freeze_gc, thaw_gc
+from messages.definitions import ControllerOutput, NumericalOutput, RigOutput
+from messages.keys import CONTROLLER, NUMERICAL, RIG
+from messages.wire import Decoder, Encoder
 
 RUN = "bench-node-step"
 

@@ -99,12 +99,21 @@ class RthsConfig(Params):
 
     @model_validator(mode="after")
     def _loop_cross_fields(self) -> RthsConfig:
+        rate = self.loop.rate_hz
+        if rate is not None and 1.0 / rate < self.step_dt * (1.0 - 1e-9):
+            raise _cross_field(
+                "loop.rate_hz",
+                rate,
+                f"a period of {1e3 / rate:g} ms is shorter than the numerical substructure's "
+                f"step {self.step_dt * 1e3:g} ms: the test would run faster than real time "
+                "(for a faster loop, step the numerics faster: simulation.output_rate_hz)",
+            )
         d = self.loop.deadline_s
         if d is not None and d > self.tick_period * (1.0 + 1e-9):
             raise _cross_field(
                 "loop.deadline_s",
                 d,
-                f"deadline longer than the tick period {self.tick_period * 1e3:g} ms",
+                f"deadline longer than the step period {self.tick_period * 1e3:g} ms",
             )
         return self
 

@@ -27,10 +27,11 @@ from typing import IO, TYPE_CHECKING, Any
 
 from daemon.errors import ExitCode, InputError
 from daemon.loop.preflight import preflight, record_path_for
+from daemon.loop.rt import keep_awake
 from daemon.loop.supervisor import RunOutcome, StopFlags, Supervisor
 from daemon.transport.session import resolve_listen
 from messages.codes import Reason
-from messages.keys import new_run_id, validate_run_id
+from messages.keys import SUPERVISOR, new_run_id, validate_run_id
 
 if TYPE_CHECKING:
     from daemon.config.root import RthsConfig
@@ -204,7 +205,7 @@ def run_loop(
     outcome = RunOutcome(rid)
     codes: dict[str, int | None] = {}
     stats = None
-    with _supervisor_log(logs_dir):
+    with _supervisor_log(logs_dir), keep_awake(cfg.rt) as awake:
         try:
             with capture_signals(flags):
                 children = _spawn(list(cfg.loop.spawn), cfg_path, rid, connect, logs_dir)
@@ -213,6 +214,8 @@ def run_loop(
                     outcome = sup.run(flags)
                 finally:
                     codes = _reap(children, cfg.loop.shutdown_timeout_s, flags.force_exit)
+            if awake is not None:
+                outcome.rt.setdefault(SUPERVISOR, []).append(awake.as_dict())
         finally:
             _kill_left(children)  # an exception before the reap: nothing left running
             if recorder is not None:

@@ -13,12 +13,24 @@ import ctypes
 import ctypes.util
 import gc
 import os
+import subprocess
 import sys
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 from daemon.loop.settings import RtConfig
+from messages.keys import CONTROLLER, NUMERICAL, RIG
 
-__all__ = ["RtSetting", "apply_rt", "freeze_gc", "leave_rt", "thaw_gc"]
+__all__ = [
+    "RtSetting",
+    "apply_rt",
+    "fifo_priority",
+    "freeze_gc",
+    "keep_awake",
+    "leave_rt",
+    "run_cores",
+    "thaw_gc",
+]
 
 _MCL_CURRENT = 1
 _MCL_FUTURE = 2
@@ -125,6 +137,22 @@ def _torch(threads: int) -> RtSetting | None:
     return RtSetting("torch_threads", req, True, f"intra-op {torch.get_num_threads()}")
 
 
+_STAGE = {NUMERICAL: 0, CONTROLLER: 1, RIG: 2}
+
+
+def fifo_priority(base: int, node: str) -> int:
+    """The SCHED_FIFO priority of ``node`` for ``rt.fifo_priority = base``.
+
+    Along the step's chain each stage is one level above the one before (numerical ``base``,
+    controller ``base + 1``, rig ``base + 2``), so a step's later stage preempts an earlier
+    one sharing its core (the clock spinning into its next slot never holds back the rig's
+    answer); the supervisor, off the critical path, is one level below the clock.
+    """
+    if node in _STAGE:
+        return min(base + _STAGE[node], 99)
+    return max(base - 1, 1)
+
+
 def apply_rt(cfg: RtConfig, node: str) -> list[RtSetting]:
     """Apply the start-up RT settings of ``cfg`` to this process (node ``node``).
 
@@ -143,9 +171,7 @@ def apply_rt(cfg: RtConfig, node: str) -> list[RtSetting]:
     if cores:
         out.append(_affinity(list(cores)))
     if cfg.fifo_priority is not None:
-        # the supervisor is the clock: one level above the nodes, so its wake-up preempts them
-        prio = min(cfg.fifo_priority + (1 if node == "supervisor" else 0), 99)
-        out.append(_fifo(prio))
+        out.append(_fifo(fifo_priority(cfg.fifo_priority, node)))
     if cfg.mlockall:
         out.append(_mlockall())
     if cfg.torch_threads is not None:
@@ -153,6 +179,60 @@ def apply_rt(cfg: RtConfig, node: str) -> list[RtSetting]:
         if setting is not None:
             out.append(setting)
     return out
+
+
+_SPIN = (
+    "import os, sys\n"
+    "os.sched_setaffinity(0, {int(sys.argv[1])})\n"
+    "os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))\n"
+    "while True:\n"
+    "    pass\n"
+)
+
+
+def run_cores(cfg: RtConfig) -> list[int]:
+    """The cores a run's processes may use: those of ``rt.affinity``, else every core."""
+    pinned = sorted({c for cores in cfg.affinity.values() for c in cores})
+    return pinned or sorted(os.sched_getaffinity(0))
+
+
+@contextlib.contextmanager
+def keep_awake(cfg: RtConfig) -> Iterator[RtSetting | None]:
+    """With ``rt.keep_awake``, one SCHED_IDLE spinner process per core of the run, while open.
+
+    A spinner runs only when nothing else wants its core, so it takes no time from the loop;
+    it keeps the core from halting between steps, and on a virtual machine a halted CPU is
+    slow to wake for the next message. Yields what was done (None when not asked); the
+    spinners are terminated, then killed, on leaving.
+    """
+    if not cfg.keep_awake:
+        yield None
+        return
+    if not hasattr(os, "SCHED_IDLE"):
+        yield RtSetting("keep_awake", "on", False, "SCHED_IDLE not supported on this OS")
+        return
+    cores = run_cores(cfg)
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", _SPIN, str(c)],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            start_new_session=True,
+        )
+        for c in cores
+    ]
+    try:
+        yield RtSetting("keep_awake", "on", True, f"idle spinners on cores {cores}")
+    finally:
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(1.0)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
 
 
 def freeze_gc(cfg: RtConfig) -> RtSetting:

@@ -175,7 +175,13 @@ class RtConfig(Params):
     )
     fifo_priority: Annotated[int, Field(ge=1, le=99)] | None = Field(
         None,
-        description="SCHED_FIFO priority of every loop process (needs CAP_SYS_NICE); None: off",
+        description="SCHED_FIFO priority of the clock (numerical); controller +1, rig +2, "
+        "supervisor -1 (needs CAP_SYS_NICE); None: off",
+    )
+    keep_awake: bool = Field(
+        False,
+        description="a SCHED_IDLE spinner on each core of the run's processes keeps it from "
+        "halting between steps (a halted virtual CPU wakes slowly); pair with fifo_priority",
     )
     mlockall: bool = Field(
         False, description="lock the processes' memory (mlockall; needs CAP_IPC_LOCK)"

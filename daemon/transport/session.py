@@ -22,6 +22,7 @@ from daemon.errors import ExitCode, InputError, RthsError
 from daemon.transport.settings import ZenohConfig
 
 __all__ = [
+    "ZENOH_RUNTIMES",
     "PortInUseError",
     "SessionOpenError",
     "check_listen_free",
@@ -33,18 +34,25 @@ __all__ = [
 ]
 
 
+ZENOH_RUNTIMES: tuple[str, ...] = ("app", "acc", "tx", "rx", "net")
+"""Zenoh's tokio runtimes (``zenoh_runtime::ZRuntime``): application, acceptor, transmit,
+receive, network. Each sized to one worker a process has a handful of threads instead of
+dozens, and a message's hand-overs land on threads that are already awake."""
+
+
 class PortInUseError(InputError):
     """A listen endpoint's port is taken by another process."""
 
 
 def set_runtime_env(cfg: ZenohConfig) -> None:
-    """Size Zenoh's rx/tx runtimes (``ZENOH_RUNTIME``) before the first session of a process.
+    """Size Zenoh's runtimes (``ZENOH_RUNTIME``) before the first session of a process.
 
     A value already in the environment wins.
     """
     if cfg.runtime_threads is not None and "ZENOH_RUNTIME" not in os.environ:
         n = cfg.runtime_threads
-        os.environ["ZENOH_RUNTIME"] = f"(rx:(worker_threads:{n}),tx:(worker_threads:{n}))"
+        runtimes = ",".join(f"{name}:(worker_threads:{n})" for name in ZENOH_RUNTIMES)
+        os.environ["ZENOH_RUNTIME"] = f"({runtimes})"
 
 
 def zenoh_config(cfg: ZenohConfig, listen: Iterable[str], connect: Iterable[str] = ()) -> Any:

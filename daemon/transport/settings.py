@@ -151,7 +151,8 @@ class ZenohConfig(Params):
     )
     runtime_threads: Annotated[int, Field(ge=1, le=16)] | None = Field(
         1,
-        description="worker threads of each Zenoh rx/tx runtime per process (ZENOH_RUNTIME)",
+        description="worker threads of each Zenoh runtime (app, acc, tx, rx, net) per process "
+        "(ZENOH_RUNTIME)",
     )
     routers: list[str] = Field(
         default_factory=list,

@@ -473,6 +473,7 @@ def fault_config(duration_s: float = 3.0, hang_steps: int = 20, **sections: Any)
             "duration_s": duration_s,
             "abort_consecutive": 100_000,
             "abort_ratio": 1.0,
+            "miss_budget": 1.0,
             "hang_steps": hang_steps,
             "safe_stop_ramp_s": 0.2,
             "startup_timeout_s": 60.0,

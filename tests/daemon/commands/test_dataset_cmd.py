@@ -211,6 +211,7 @@ model = "{model}"
 [loop]
 abort_consecutive = 100000
 abort_ratio = 1.0
+miss_budget = 1.0
 safe_stop_ramp_s = 0.1
 startup_timeout_s = 60.0
 

@@ -214,7 +214,7 @@ def test_wait_for_subscribers_reads_the_matching_field() -> None:
 
 @pytest.mark.zenoh
 def test_wait_for_subscribers_waits_for_a_real_subscriber() -> None:
-    from daemon.loop.settings import ZenohConfig
+    from daemon.transport.settings import ZenohConfig
     from daemon.transport.session import open_session, resolve_listen, zenoh_config
 
     zc = ZenohConfig()

@@ -45,6 +45,7 @@ def _cfg(**sections: Any) -> RthsConfig:
             "duration_s": 1.0,
             "abort_consecutive": 100_000,  # a shared VM stalls; these tests are not about that
             "abort_ratio": 1.0,
+            "miss_budget": 1.0,
             "safe_stop_ramp_s": 0.1,
             "startup_timeout_s": 60.0,
         },

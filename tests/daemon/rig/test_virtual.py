@@ -68,6 +68,9 @@ def test_safe_stop_ramps_the_actuator_home_and_the_current_to_zero() -> None:
         assert rig.state.current_cmd == 0.0
         k += 1
     assert len(cmds) == 50 and cmds[-1] == 0.0
+    # a half cosine from the last command sent: another shape (a linear ramp) fails here
+    half_cosine = u0 * 0.5 * (1.0 + np.cos(np.pi * np.arange(1, 51) / 50))
+    np.testing.assert_allclose(cmds, half_cosine, rtol=0, atol=1e-15)
     assert np.all(np.diff(np.abs(cmds)) <= 1e-15)  # monotone towards neutral
     assert currents[-1] < currents[0] and np.all(np.diff(currents) <= 1e-15)
     for _ in range(500):  # the plant settles at neutral once the ramp is done

@@ -182,6 +182,7 @@ def _tls_run_cfg(folder: Path, **loop: Any) -> RthsConfig:
                 "duration_s": 1.0,
                 "abort_consecutive": 100_000,
                 "abort_ratio": 1.0,
+                "miss_budget": 1.0,
                 "safe_stop_ramp_s": 0.1,
                 **loop,
             },
