@@ -214,8 +214,8 @@ def test_wait_for_subscribers_reads_the_matching_field() -> None:
 
 @pytest.mark.zenoh
 def test_wait_for_subscribers_waits_for_a_real_subscriber() -> None:
-    from daemon.transport.settings import ZenohConfig
     from daemon.transport.session import open_session, resolve_listen, zenoh_config
+    from daemon.transport.settings import ZenohConfig
 
     zc = ZenohConfig()
     ep = resolve_listen(["tcp/127.0.0.1:0"])
