@@ -73,8 +73,25 @@ def main() -> int:
     )
     ap.add_argument("--rate", type=float, default=1000.0, help="flood rate per key (Hz)")
     ap.add_argument("--keep", action="store_true", help="keep the runs' folders")
+    ap.add_argument(
+        "-c",
+        "--config",
+        type=Path,
+        help="run the cases under this configuration's own deadline policy and hang limit "
+        "(the default: a loose policy on the simply supported bridge, --hang-steps)",
+    )
+    ap.add_argument(
+        "--defaults",
+        action="store_true",
+        help="run the cases under the bundled defaults, policy and all (what rths run does)",
+    )
     ap.add_argument("--json", action="store_true", help="print JSON")
     args = ap.parse_args()
+    base = None
+    if args.config is not None or args.defaults:
+        from daemon.config.root import load_config
+
+        base = load_config(args.config).model_dump(mode="json")
     cases = [FaultCase(n, f) for n in (args.node or NODES) for f in (args.fault or FAULTS)]
     work = Path(tempfile.mkdtemp(prefix="rths-faults-"))
     results: list[CaseResult] = []
@@ -90,6 +107,7 @@ def main() -> int:
                 hang_steps=args.flood_hang_steps if case.fault == "flood" else args.hang_steps,
                 flood_rate_hz=args.rate,
                 retries=args.retries,
+                base=base,
             )
         )
     wall = time.monotonic() - t0
@@ -97,7 +115,8 @@ def main() -> int:
     out = {
         "machine": f"{platform.node()} ({platform.machine()}, {platform.system()})",
         "target_detection_ms": TARGET_MS,
-        "hang_steps": args.hang_steps,
+        "config": str(args.config) if args.config else ("bundled" if args.defaults else "loose"),
+        "hang_steps": args.hang_steps if base is None else base["loop"]["hang_steps"],
         "flood_hang_steps": args.flood_hang_steps,
         "wall_s": wall,
         "passed": sum(r.passed for r in results),

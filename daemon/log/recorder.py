@@ -99,6 +99,8 @@ class RecorderWriteError(RecorderError):
         super().__init__(f"writing {path} failed: {type(cause).__name__}: {cause}")
         self.path = path
         self.cause = cause
+        self.mono_ns = time.monotonic_ns()
+        """When the write failed (``time.monotonic_ns()``)."""
 
 
 @dataclass(frozen=True)
@@ -130,6 +132,8 @@ class RecorderStats:
     queue_high_water: int
     bytes_written: int
     error: str | None
+    error_mono_ns: int | None = None
+    """When the write failed (``time.monotonic_ns()``), or None."""
 
     def as_dict(self) -> dict[str, Any]:
         """The figures as a plain dict (for JSON and the result metadata)."""
@@ -458,6 +462,7 @@ class Recorder:
             queue_high_water=self._high_water,
             bytes_written=self._sink.tell() if self._sink is not None else 0,
             error=None if self._error is None else str(self._error),
+            error_mono_ns=None if self._error is None else self._error.mono_ns,
         )
 
     # -- the writer thread ----------------------------------------------------------------

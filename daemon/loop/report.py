@@ -68,6 +68,7 @@ def summary(res: RunResult) -> dict[str, Any]:
         "peaks": dict(o.peaks),
         "ats": ats,
         "timing_s": {"startup": o.startup_s, "loop": o.wall_s, "safe_stop": o.safe_stop_s},
+        "stop_mono_ns": o.stop_mono_ns,
         "rt": o.rt,
         "rejected": o.rejected,
         "node_states": o.node_states,

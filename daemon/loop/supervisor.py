@@ -117,6 +117,8 @@ class RunOutcome:
     rejected: dict[str, dict[str, Any]] = field(default_factory=dict)
     node_states: dict[str, str] = field(default_factory=dict)
     safe_stop_s: float | None = None
+    stop_mono_ns: int | None = None
+    """When the supervisor commanded the safe stop (``time.monotonic_ns()``)."""
 
     @property
     def miss_ratio(self) -> float:
@@ -714,6 +716,7 @@ class Supervisor:
         ramp = cfg.loop.safe_stop_ramp_s
         t0 = time.monotonic()
         k = self._closed_below
+        out.stop_mono_ns = time.monotonic_ns()
         cmd_pub.put(self.encoder.encode(Command(CommandAction.SAFE_STOP, reason, ramp), k))
         hung = self._fault[1] if self._fault and self._fault[0] is Reason.NODE_HUNG else None
         waiting = {n for n in (CONTROLLER, RIG) if n in self._alive and n != hung}

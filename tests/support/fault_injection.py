@@ -462,11 +462,28 @@ class CaseResult:
         }
 
 
-def fault_config(duration_s: float = 3.0, hang_steps: int = 20, **sections: Any) -> dict[str, Any]:
-    """The configuration of a fault run (JSON-ready): the simply supported bridge (no
-    eigen-analysis at start), a short run, the deadline policy loose (a shared VM misses
-    deadlines; the cases are about faults), hang detection at ``hang_steps`` steps."""
-    base: dict[str, Any] = {
+def fault_config(
+    duration_s: float = 3.0,
+    hang_steps: int | None = 20,
+    *,
+    base: dict[str, Any] | None = None,
+    **sections: Any,
+) -> dict[str, Any]:
+    """The configuration of a fault run (JSON-ready).
+
+    Without ``base``: the simply supported bridge (no eigen-analysis at start), a short run,
+    the deadline policy loose (a shared VM misses deadlines; the cases are about faults), hang
+    detection at ``hang_steps`` steps. With ``base`` (a configuration as a mapping, e.g. the
+    bundled defaults' or a bench file's): that configuration as it is, policy and all, for
+    ``duration_s``.
+    """
+    if base is not None:
+        data = json.loads(json.dumps(base))
+        data["loop"] = {**data.get("loop", {}), "duration_s": duration_s}
+        for name, values in sections.items():
+            data[name] = {**data.get(name, {}), **values}
+        return data
+    loose: dict[str, Any] = {
         "bridge": {"kind": "simply_supported"},
         "numerical": {"backend": "physics"},  # the LSTM is for the suspension bridge
         "loop": {
@@ -481,8 +498,8 @@ def fault_config(duration_s: float = 3.0, hang_steps: int = 20, **sections: Any)
         },
     }
     for name, values in sections.items():
-        base[name] = {**base.get(name, {}), **values}
-    return base
+        loose[name] = {**loose.get(name, {}), **values}
+    return loose
 
 
 def _start_ticks(pid: int) -> int:
@@ -555,18 +572,20 @@ def run_case(
     *,
     duration_s: float = 3.0,
     inject_after_steps: int = 300,
-    hang_steps: int = 20,
+    hang_steps: int | None = 20,
     flood_rate_hz: float = 1000.0,
     flood_s: float = 1.0,
     flood_nodes: Iterable[str] | None = None,
     replay: bool = True,
     retries: int = 1,
     run_id: str | None = None,
+    base: dict[str, Any] | None = None,
 ) -> CaseResult:
     """Run one case (see the module docstring) in ``workdir``; never raises for an outcome.
 
     A run that faults on its own before the injection (a VM stall looks like a hang) is run
-    again up to ``retries`` times; ``attempts`` says how many it took.
+    again up to ``retries`` times; ``attempts`` says how many it took. ``base``: run under that
+    configuration's own policy instead of the loose one (:func:`fault_config`).
     """
     res = CaseResult(case)
     for attempt in range(1, retries + 2):
@@ -581,6 +600,7 @@ def run_case(
             flood_nodes=list(flood_nodes) if flood_nodes is not None else [case.node],
             replay=replay,
             run_id=run_id or f"fault-{case.name}-{os.getpid()}-{attempt}",
+            base=base,
         )
         res.attempts = attempt
         if not any(f.startswith(_PRE_INJECTION) for f in res.failures):
@@ -594,12 +614,13 @@ def _run_once(
     *,
     duration_s: float,
     inject_after_steps: int,
-    hang_steps: int,
+    hang_steps: int | None,
     flood_rate_hz: float,
     flood_s: float,
     flood_nodes: list[str],
     replay: bool,
     run_id: str,
+    base: dict[str, Any] | None,
 ) -> CaseResult:
     from daemon.config.root import config_from_mapping
     from daemon.transport.session import resolve_listen
@@ -608,7 +629,7 @@ def _run_once(
     t_start = time.monotonic()
     work.mkdir(parents=True, exist_ok=True)
     (listen,) = resolve_listen(["tcp/127.0.0.1:0"])
-    data = fault_config(duration_s, hang_steps, zenoh={"listen": [listen]})
+    data = fault_config(duration_s, hang_steps, base=base, zenoh={"listen": [listen]})
     cfg = config_from_mapping(data, "fault case")
     cfg_path = work / "config.json"
     cfg_path.write_text(json.dumps(cfg.model_dump(mode="json")))
