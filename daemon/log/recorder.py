@@ -16,6 +16,12 @@ unbuffered ``write``: if the process dies, every completed chunk is in the file 
 event) so a loop thread waiting for it is delayed by about that much at most; a chunk's zstd
 compression runs with the GIL released.
 
+An optional *tap* (:meth:`Recorder.set_tap`) is called by the writer thread with each step,
+event and status record it writes (topic, the record's JSON bytes, log_time ns): the run's
+supervisor passes one that puts them on Zenoh (:mod:`daemon.log.live`), so a viewer sees what
+the log holds as it is written. It runs off the loop like the rest of the writer; an exception
+from it is counted (``publish_errors``) and never stops the log.
+
 ``log_time`` of every message is wall-clock ns: the wall clock at start plus the monotonic time
 elapsed since, so a log is ordered by real time and immune to clock steps during the run; the
 monotonic times themselves are in the payloads (``tick_ns``, ``mono_ns``).
@@ -30,7 +36,7 @@ import platform
 import sys
 import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -59,7 +65,11 @@ __all__ = [
     "RecorderStateError",
     "RecorderStats",
     "RecorderWriteError",
+    "Tap",
 ]
+
+Tap = Callable[[str, bytes, int], None]
+"""``tap(topic, json_bytes, log_time_ns)``: called by the writer thread for each record written."""
 
 DEFAULT_CHUNK_SIZE = 64 * 1024
 """Bytes of uncompressed records per chunk: what a crash can lose at most."""
@@ -130,6 +140,10 @@ class RecorderStats:
     queue_high_water: int
     bytes_written: int
     error: str | None
+    published: int = 0
+    """Records handed to the tap (:meth:`Recorder.set_tap`)."""
+    publish_errors: int = 0
+    """Tap calls that raised (the record is in the log all the same)."""
 
     def as_dict(self) -> dict[str, Any]:
         """The figures as a plain dict (for JSON and the result metadata)."""
@@ -224,6 +238,9 @@ class Recorder:
         ``fsync`` after every write (survives power loss; costs ms per chunk on slow disks).
     poll_s
         Sleep of the writer thread when the queues are empty (s).
+    tap
+        Called with (topic, JSON bytes, log_time ns) of each record written; see
+        :meth:`set_tap`.
 
     Raises
     ------
@@ -245,6 +262,7 @@ class Recorder:
         overwrite: bool = False,
         fsync: bool = False,
         poll_s: float = 0.005,
+        tap: Tap | None = None,
     ) -> None:
         try:
             import zstandard  # noqa: F401
@@ -283,6 +301,11 @@ class Recorder:
         self._steps_dropped = 0
         self._events_dropped = 0
         self._high_water = 0
+        self._tap = tap
+        self._tap_lock = threading.Lock()
+        self._published = 0
+        self._publish_errors = 0
+        self._publish_error: str | None = None
 
     # -- lifecycle -------------------------------------------------------------------------
 
@@ -431,6 +454,26 @@ class Recorder:
         """Queue an attachment."""
         return self._prio_put("attachment", attachment)
 
+    def set_tap(self, tap: Tap | None) -> None:
+        """Call ``tap(topic, json_bytes, log_time_ns)`` for every record written from now on.
+
+        None removes it; this returns once a call in progress has returned, so whatever the
+        old tap uses can be released right after. Records are handed over in the order they
+        are written (events may come a little before steps queued earlier).
+        """
+        with self._tap_lock:
+            self._tap = tap
+
+    def wait_written(self, timeout_s: float) -> bool:
+        """Wait until the queues are empty (everything queued so far written), at most
+        ``timeout_s`` (s); True if they are."""
+        end = time.monotonic() + timeout_s
+        while self._main or self._prio:
+            if self._state != "started" or self._error is not None or time.monotonic() > end:
+                break
+            time.sleep(0.001)
+        return not (self._main or self._prio)
+
     def _prio_put(self, kind: str, item: Any) -> bool:
         if len(self._prio) >= self._emax or self._state != "started":
             self._events_dropped += 1
@@ -458,7 +501,14 @@ class Recorder:
             queue_high_water=self._high_water,
             bytes_written=self._sink.tell() if self._sink is not None else 0,
             error=None if self._error is None else str(self._error),
+            published=self._published,
+            publish_errors=self._publish_errors,
         )
+
+    @property
+    def publish_error(self) -> str | None:
+        """The first exception the tap raised, as text (None if none)."""
+        return self._publish_error
 
     # -- the writer thread ----------------------------------------------------------------
 
@@ -469,6 +519,7 @@ class Recorder:
             data = record_to_json(rec)
             w.add_message(self._channels[rec.TOPIC], t, data, t, self._written[EventRecord])
             self._written[EventRecord] += 1
+            self._publish(rec.TOPIC, data, t)
         elif kind == "metadata":
             w.add_metadata(*item)
         else:
@@ -480,6 +531,22 @@ class Recorder:
         data = record_to_json(rec)
         self._writer.add_message(self._channels[rec.TOPIC], t, data, t, seq & 0xFFFFFFFF)
         self._written[type(rec)] += 1
+        self._publish(rec.TOPIC, data, t)
+
+    def _publish(self, topic: str, data: bytes, t: int) -> None:
+        if self._tap is None:
+            return
+        with self._tap_lock:
+            tap = self._tap
+            if tap is None:
+                return
+            try:
+                tap(topic, data, t)
+                self._published += 1
+            except Exception as exc:  # a viewer's transport never stops the log
+                self._publish_errors += 1
+                if self._publish_error is None:
+                    self._publish_error = f"{type(exc).__name__}: {exc}"
 
     def _discard(self) -> None:
         """After a write error: keep the queues empty (counting drops) so the loop never waits."""

@@ -235,3 +235,66 @@ def test_log_survives_sigkill(tmp_path: Path) -> None:
     assert steps == list(range(2500))
     assert reader.truncation is not None and "no footer" in reader.truncation.reason
     assert reader.result is None and reader.run_id == "k"
+
+
+def test_tap_gets_every_record_as_written(tmp_path: Path) -> None:
+    """The tap sees each record with the bytes and log_time the MCAP holds, in write order;
+    one that raises is counted and the log is whole; a removed tap gets nothing more."""
+    got: list[tuple[str, bytes, int]] = []
+    fail = {"at": 30}
+
+    def tap(topic: str, data: bytes, t: int) -> None:
+        if len(got) == fail["at"]:
+            fail["at"] = -1
+            raise ConnectionError("viewer gone")
+        got.append((topic, data, t))
+
+    path = tmp_path / "tap.mcap"
+    rec = Recorder(path, run_id="tap", tap=tap)
+    rec.start()
+    m0 = rec.mono0_ns
+    for k in range(100):
+        assert rec.add_step(_step(k, m0))
+        if k == 50:
+            assert rec.add_event(_event(m0 + k * 2_000_000))
+            assert rec.add_status(StatusRecord(m0 + k, "rig", "RUNNING", k, 0, {}, 1.0))
+    assert rec.wait_written(5.0)
+    rec.set_tap(None)
+    assert rec.add_step(_step(100, m0))
+    stats = rec.finish()
+    assert stats.published == 101 and stats.publish_errors == 1 and stats.error is None
+    assert rec.publish_error == "ConnectionError: viewer gone"
+    with path.open("rb") as f:  # in the order written
+        msgs = make_reader(f).iter_messages(log_time_order=False)
+        logged = [(c.topic, m.data, m.log_time) for _, c, m in msgs]
+    assert len(logged) == 103 and stats.steps_written == 101
+    # the record whose tap call raised is in the log all the same; step 100 came after
+    assert got == logged[:30] + logged[31:102]
+    assert json.loads(logged[102][1])["step"] == 100
+    assert {t for t, _, _ in got} == {STEP_TOPIC, EVENT_TOPIC, STATUS_TOPIC}
+
+
+def test_set_tap_waits_for_a_call_in_progress(tmp_path: Path) -> None:
+    import threading
+
+    entered, release = threading.Event(), threading.Event()
+    calls: list[int] = []
+
+    def slow(topic: str, data: bytes, t: int) -> None:
+        entered.set()
+        release.wait(5.0)
+        calls.append(t)
+
+    rec = Recorder(tmp_path / "slow.mcap", run_id="slow", tap=slow)
+    rec.start()
+    rec.add_step(_step(0, rec.mono0_ns))
+    assert entered.wait(5.0)
+    done = threading.Event()
+    th = threading.Thread(target=lambda: (rec.set_tap(None), done.set()))
+    th.start()
+    time.sleep(0.1)
+    assert not done.is_set()  # still inside the tap: set_tap waits for it
+    release.set()
+    th.join(5.0)
+    assert done.is_set() and len(calls) == 1
+    assert rec.finish().published == 1
