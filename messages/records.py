@@ -132,6 +132,9 @@ class StepRecord(Record):
     lat_rig_us: float | None = _opt("hop: ControllerOutput sent → RigOutput sent", "us")
     lat_return_us: float | None = _opt("hop: RigOutput sent → received by the supervisor", "us")
     lat_step_us: float | None = _opt("whole step: Tick sent → RigOutput received", "us")
+    deadline_us: float | None = _opt(
+        "the step's deadline: on time iff RigOutput(k) is received within this of Tick(k)", "us"
+    )
     compute_numerical_us: float | None = _opt("numerical node compute time", "us")
     compute_controller_us: float | None = _opt("controller node compute time", "us")
     compute_rig_us: float | None = _opt("rig node compute time", "us")
@@ -248,6 +251,7 @@ def step_record(
     rig: Decoded | None,
     rig_received_ns: int | None,
     wake_late_us: float | None = None,
+    deadline_us: float | None = None,
 ) -> StepRecord:
     """The :class:`StepRecord` of step k from the decoded messages that arrived for it.
 
@@ -267,6 +271,8 @@ def step_record(
         When the supervisor received RigOutput(k) (ns, ``time.monotonic_ns()``), or None.
     wake_late_us
         The supervisor's wake-up lateness against the planned tick (µs).
+    deadline_us
+        The deadline the step was judged against (µs, ``loop.deadline_s``).
     """
     v: dict[str, Any] = {}
     n_ns = c_ns = r_ns = None
@@ -310,5 +316,6 @@ def step_record(
         consecutive_misses=consecutive_misses,
         f_ss_applied=f_ss_applied,
         wake_late_us=wake_late_us,
+        deadline_us=deadline_us,
         **v,
     )
