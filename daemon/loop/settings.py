@@ -412,3 +412,8 @@ class RecordConfig(_Section):
     path: str = Field(
         "runs/{run_id}.mcap", description="log file; {run_id} is replaced by the run's id"
     )
+    publish: bool = Field(
+        True,
+        description="also put each record on Zenoh as it is written (rths/<run_id>/log/<name>), "
+        "for rths live and rths echo; needs enabled",
+    )

@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from daemon.errors import ExitCode
+from daemon.log.live import publish_records
 from daemon.loop.pacing import Pacer
 from daemon.loop.policy import ForceHold, MissPolicy
 from daemon.loop.rt import apply_rt, freeze_gc, thaw_gc
@@ -272,7 +273,8 @@ class Supervisor:
         out = RunOutcome(self.run_id)
         out.rate_hz = 1.0 / cfg.tick_period
         t_start = time.monotonic()
-        with open_session(conf) as session:
+        publish = self.recorder if cfg.record.publish else None
+        with open_session(conf) as session, publish_records(publish, session, self.keys):
             keys = self.keys
             live = session.liveliness()
             token = live.declare_token(keys.alive(SUPERVISOR))
@@ -477,6 +479,7 @@ class Supervisor:
                         rig=None if rig is None else rig[0],
                         rig_received_ns=None if rig is None else rig[1],
                         wake_late_us=wake_us,
+                        deadline_us=deadline_ns / 1e3,
                     )
                 )
             return hung(j) or verdict
