@@ -7,6 +7,7 @@ import contextlib
 import json
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Annotated
 
@@ -83,6 +84,7 @@ def _play(
     connect: list[str] | None,
     wait_s: float,
     as_json: bool,
+    live: tuple[str, int] | None = None,
 ) -> PlayReport:
     from pydantic import ValidationError
 
@@ -127,6 +129,9 @@ def _play(
         )
         prefix = f"rths_replay/{run_id}/log/*"
         err_console.print(f"replaying {reader.path} on {prefix}, {where}")
+        if live is not None:
+            stack.enter_context(_live_view(run_id, endpoints, live, cfg_path))
+            wait_s = max(wait_s, 10.0)  # until the server has subscribed
         if wait_s > 0:
             err_console.print(f"waiting up to {wait_s:g} s for subscribers …")
             if not wait_for_subscribers(pubs, wait_s, control):
@@ -137,6 +142,34 @@ def _play(
             if as_json or not sys.stderr.isatty():
                 return player.run()
             return _run_with_bar(player, control)
+
+
+@contextlib.contextmanager
+def _live_view(
+    run_id: str, endpoints: list[str], live: tuple[str, int], cfg_path: Path | None
+) -> Iterator[None]:
+    """``rths live --replay RUN_ID`` as a child process while the replay plays."""
+    import tempfile
+
+    from daemon.log.foxglove import start_live_server
+
+    host, port = live
+    log_dir = Path(tempfile.mkdtemp(prefix="rths-replay-live-"))
+    viewer = start_live_server(
+        replay=run_id, connect=endpoints, host=host, port=port, config=cfg_path,
+        log_path=log_dir / "live.log",
+    )  # fmt: skip
+    err_console.print(
+        f"live view: Foxglove, Open connection, Foxglove WebSocket, {viewer.url} "
+        "(layout deploy/foxglove-layout.json)",
+        highlight=False,
+        markup=False,
+    )
+    try:
+        yield
+    finally:
+        time.sleep(0.5)  # the last messages reach the server and its clients
+        viewer.stop()
 
 
 def _run_with_bar(player: Player, control: PlaybackControl) -> PlayReport:
@@ -224,6 +257,16 @@ def replay_cmd(
         float,
         typer.Option("--tolerance", min=0.0, help="With --resimulate: deviation counted as equal."),
     ] = 0.0,
+    live: Annotated[
+        bool,
+        typer.Option("--live", help="Also serve the replay to Foxglove (rths live --replay)."),
+    ] = False,
+    live_port: Annotated[
+        int, typer.Option("--live-port", min=0, max=65535, help="With --live: WebSocket port.")
+    ] = 8765,
+    live_host: Annotated[
+        str, typer.Option("--live-host", help="With --live: address to serve on.")
+    ] = "127.0.0.1",
     as_json: JsonOption = False,
 ) -> None:
     """Re-publish a log on Zenoh with its recorded timing (as ros2 bag play), or re-simulate it.
@@ -232,7 +275,8 @@ def replay_cmd(
     its log_time (u64 little-endian ns) as the attachment. The Zenoh session is a peer on
     loopback with no multicast scouting unless the \\[zenoh] section of --config says
     otherwise. On a terminal: space pauses and resumes, s publishes the next message while
-    paused, q quits.
+    paused, q quits. With --live a Foxglove WebSocket server (rths live --replay) runs beside
+    the replay, which starts once it has subscribed; --delay gives time to connect Foxglove.
 
     With --resimulate nothing is published: the run's numerical substructure (the physics model
     or the LSTM its config.json attachment names) runs offline on the recorded forces and
@@ -266,7 +310,8 @@ def replay_cmd(
             exclude_topics=tuple(split_topics(exclude_topics) or ()),
             delay_s=delay,
         )
-        play = _play(reader, opts, config, listen, connect, wait_subscribers, as_json)
+        view = (live_host, live_port) if live else None
+        play = _play(reader, opts, config, listen, connect, wait_subscribers, as_json, view)
     if as_json:
         typer.echo(json.dumps(play.as_dict(), indent=2))
         return

@@ -45,10 +45,13 @@ def _run(
     no_record: bool,
     run_id: str | None,
     as_json: bool,
+    live: bool = False,
+    live_port: int = 8765,
+    live_host: str = "127.0.0.1",
 ) -> int:
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-    from daemon.loop.launcher import run_loop
+    from daemon.loop.launcher import LiveView, run_loop
     from daemon.loop.report import summary, summary_table
 
     source = str(config) if config is not None else "bundled defaults"
@@ -68,6 +71,14 @@ def _run(
         refresh_per_second=2,
     )
     task = progress.add_task("run", total=max(1, round(cfg.loop.duration_s / cfg.step_dt)))
+    view = LiveView(live_host, live_port) if live else None
+    if view is not None:
+        err_console.print(
+            f"live view: Foxglove, Open connection, Foxglove WebSocket, ws://{live_host}:"
+            f"{live_port} (layout deploy/foxglove-layout.json)",
+            highlight=False,
+            markup=False,
+        )
     with progress:
         res = run_loop(
             cfg,
@@ -75,6 +86,7 @@ def _run(
             record=rec,
             progress=lambda done, total: progress.update(task, completed=done, total=total),
             source=source,
+            live=view,
         )
     s = summary(res)
     if as_json:
@@ -114,6 +126,18 @@ def run(
         typer.Option("--run-id", help="Run id (key namespace); default: time + random."),
     ] = None,
     as_json: JsonOption = False,
+    live: Annotated[
+        bool,
+        typer.Option(
+            "--live", help="Serve the records to Foxglove as they are written (rths live)."
+        ),
+    ] = False,
+    live_port: Annotated[
+        int, typer.Option("--live-port", min=0, max=65535, help="With --live: WebSocket port.")
+    ] = 8765,
+    live_host: Annotated[
+        str, typer.Option("--live-host", help="With --live: address to serve on.")
+    ] = "127.0.0.1",
 ) -> int:
     """Run one real-time hybrid test: start every node, pace the steps, record, stop safely."""
     return _run(
@@ -123,6 +147,9 @@ def run(
         no_record=no_record,
         run_id=run_id,
         as_json=as_json,
+        live=live,
+        live_port=live_port,
+        live_host=live_host,
     )
 
 

@@ -452,10 +452,10 @@ def wait_for_subscribers(
     while time.monotonic() < end:
         if control is not None and control.stopped:
             return False
-        if all(p.matching_status for p in pubs.values()):
+        if all(p.matching_status.matching for p in pubs.values()):
             return True
         time.sleep(0.02)
-    return all(p.matching_status for p in pubs.values())
+    return all(p.matching_status.matching for p in pubs.values())
 
 
 def keyboard(control: PlaybackControl) -> AbstractContextManager[bool]:

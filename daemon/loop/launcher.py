@@ -34,9 +34,10 @@ from messages.keys import new_run_id, validate_run_id
 
 if TYPE_CHECKING:
     from daemon.config.root import RthsConfig
+    from daemon.log.foxglove import LiveServerProcess
     from daemon.log.recorder import RecorderStats
 
-__all__ = ["Child", "RunResult", "capture_signals", "run_loop"]
+__all__ = ["Child", "LiveView", "RunResult", "capture_signals", "run_loop"]
 
 log = logging.getLogger("rths.supervisor")
 
@@ -85,6 +86,14 @@ class Child:
         return "\n".join(lines[-n:])
 
 
+@dataclass(frozen=True)
+class LiveView:
+    """``rths run --live``: a Foxglove WebSocket server (``rths live``) beside the run."""
+
+    host: str = "127.0.0.1"
+    port: int = 8765
+
+
 @dataclass
 class RunResult:
     """Everything ``rths run`` reports."""
@@ -96,6 +105,8 @@ class RunResult:
     children: dict[str, int | None]
     child_tails: dict[str, str]
     cfg: RthsConfig
+    live_url: str | None = None
+    """Where the live view was served (``rths run --live``)."""
 
     @property
     def exit_code(self) -> int:
@@ -163,6 +174,7 @@ def run_loop(
     progress: Callable[[int, int], None] | None = None,
     source: str = "configuration",
     flags: StopFlags | None = None,
+    live: LiveView | None = None,
 ) -> RunResult:
     """Run one RTHS test: all checks first, then the processes; always finishes the log.
 
@@ -180,6 +192,10 @@ def run_loop(
         Name of the configuration for error messages.
     flags
         Stop flags to use (tests); signals are captured into them.
+    live
+        Serve the run's records to Foxglove from a child ``rths live`` process, started
+        before the nodes and stopped after the log is finished (its output in
+        ``<log dir>/live.log``).
 
     Raises
     ------
@@ -201,6 +217,9 @@ def run_loop(
         record_path = record
     else:
         record_path = None
+    if live is not None and (record_path is None or not cfg.record.publish):
+        why = "--no-record" if record_path is None else "record.publish = false"
+        raise InputError(f"--live shows the records the run logs and publishes: drop {why}")
     if record_path is not None:
         check_record_path(record_path)
         record_path.parent.mkdir(parents=True, exist_ok=True)
@@ -214,13 +233,26 @@ def run_loop(
     cfg_path = logs_dir / "config.json"
     cfg_path.write_text(cfg_json, encoding="utf-8")
 
+    viewer: LiveServerProcess | None = None
+    if live is not None:  # first: a port in use stops the run before its log is created
+        from daemon.log.foxglove import start_live_server
+
+        viewer = start_live_server(
+            run_id=rid, connect=connect, host=live.host, port=live.port, config=cfg_path,
+            log_path=logs_dir / "live.log",
+        )  # fmt: skip
     recorder = None
     if record_path is not None:
-        recorder = Recorder(record_path, run_id=rid)
-        recorder.start(
-            metadata={"rths.loop": {"listen": listen, "spawn": list(cfg.loop.spawn)}},
-            attachments=[Attachment(ATTACH_CONFIG, cfg_json.encode())],
-        )
+        try:
+            recorder = Recorder(record_path, run_id=rid)
+            recorder.start(
+                metadata={"rths.loop": {"listen": listen, "spawn": list(cfg.loop.spawn)}},
+                attachments=[Attachment(ATTACH_CONFIG, cfg_json.encode())],
+            )
+        except BaseException:
+            if viewer is not None:
+                viewer.stop()
+            raise
     flags = flags or StopFlags()
     handler = logging.FileHandler(logs_dir / "supervisor.log", encoding="utf-8")
     handler.setFormatter(logging.Formatter("%(asctime)s %(name)s %(levelname)s %(message)s"))
@@ -255,11 +287,14 @@ def run_loop(
         stats = None
         if recorder is not None:
             stats = recorder.finish(_result_meta(outcome, codes))
+        if viewer is not None:
+            viewer.stop()
         sup_log.removeHandler(handler)
         handler.close()
     failed = {n for n, rc in codes.items() if rc != 0} if outcome.clean else set(children)
     tails = {n: children[n].tail() for n in failed}
-    return RunResult(outcome, record_path, logs_dir, stats, codes, tails, cfg)
+    url = viewer.url if viewer is not None else None
+    return RunResult(outcome, record_path, logs_dir, stats, codes, tails, cfg, url)
 
 
 def _result_meta(outcome: RunOutcome, codes: dict[str, int | None]) -> dict[str, Any]:
