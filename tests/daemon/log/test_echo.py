@@ -1,0 +1,82 @@
+"""rths echo's buffer and formatting: --rate keeps at most one record per period, a full backlog
+drops the newest (counted), other topics are ignored, and a record prints with its units."""
+
+from __future__ import annotations
+
+import io
+import threading
+
+import pytest
+from rich.console import Console
+
+from daemon.errors import InputError
+from daemon.log.echo import EchoBuffer, decode, record_table, resolve_topic
+from daemon.log.live import LogSample
+from messages.records import EVENT_TOPIC, STATUS_TOPIC, STEP_TOPIC, EventRecord, record_to_json
+from tests.daemon.conftest import fake_step
+
+
+def _sample(k: int, topic: str = STEP_TOPIC) -> LogSample:
+    return LogSample("r", topic, record_to_json(fake_step(k, 10**12)), 1_700_000_000 * 10**9)
+
+
+def test_resolve_topic() -> None:
+    for name in ("/rths/step", "rths/step", "step", " step/"):
+        assert resolve_topic(name) == STEP_TOPIC
+    assert resolve_topic("event") == EVENT_TOPIC and resolve_topic("status") == STATUS_TOPIC
+    with pytest.raises(InputError, match="unknown topic 'tick'"):
+        resolve_topic("tick")
+
+
+def test_rate_keeps_one_per_period_and_counts_the_rest() -> None:
+    now = {"t": 0.0}
+    buf = EchoBuffer(STEP_TOPIC, rate=10.0, clock=lambda: now["t"])
+    for k in range(100):  # 500 Hz for 0.2 s
+        now["t"] = k * 0.002
+        buf.offer(_sample(k))
+    buf.offer(_sample(0, EVENT_TOPIC))  # another topic: not counted at all
+    kept = []
+    while (s := buf.take(0.0)) is not None:
+        kept.append(decode(s)["step"])
+    assert kept == [0, 50]  # t = 0 and t = 0.1 s
+    c = buf.counts
+    assert (c.received, c.dropped_rate, c.dropped_behind) == (100, 98, 0)
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(InputError, match="--rate must be a positive number"):
+            EchoBuffer(STEP_TOPIC, rate=bad)
+
+
+def test_backlog_drops_the_newest_when_printing_falls_behind() -> None:
+    buf = EchoBuffer(STEP_TOPIC, backlog=5)
+    for k in range(12):
+        buf.offer(_sample(k))
+    assert [decode(buf.take(0.0))["step"] for _ in range(5)] == [0, 1, 2, 3, 4]  # type: ignore[arg-type]
+    assert buf.take(0.0) is None and buf.counts.dropped_behind == 7
+
+
+def test_take_waits_for_a_record() -> None:
+    buf = EchoBuffer(STEP_TOPIC)
+    timer = threading.Timer(0.05, lambda: buf.offer(_sample(3)))
+    timer.start()
+    s = buf.take(5.0)
+    timer.join()
+    assert s is not None and decode(s)["step"] == 3
+    assert buf.take(0.01) is None
+
+
+def test_decode_and_table() -> None:
+    s = _sample(7)
+    fields = decode(s)
+    assert fields["step"] == 7 and "f_ss" in fields
+    out = io.StringIO()
+    Console(file=out, width=100).print(record_table(s, fields))
+    text = out.getvalue()
+    assert "/rths/step step 7 · run r" in text
+    assert "a_body" in text and "m/s^2" in text and "f_ss_applied" in text
+    ev = EventRecord(1, "rig", "INTERLOCK", "INTERLOCK_STROKE", 30, "stroke", step=2, value=0.05)
+    es = LogSample("r", EVENT_TOPIC, record_to_json(ev), 0)
+    out = io.StringIO()
+    Console(file=out, width=100).print(record_table(es, decode(es)))
+    assert "/rths/event INTERLOCK INTERLOCK_STROKE" in out.getvalue()
+    with pytest.raises(ValueError, match="lacks"):
+        decode(LogSample("r", STEP_TOPIC, b'{"step": 1}', 0))
