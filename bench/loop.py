@@ -9,6 +9,13 @@ the point is to count. A run longer than the route lengthens its embankments; wi
 backend that route is not the one the model learned (``numerical.outside_training`` is set):
 its outputs are then not the physics, its cost per step is the same.
 
+With ``--live`` the main run is done twice more: with the live view (``rths run --live``'s
+Foxglove WebSocket server subscribed to the run's records, and a Foxglove protocol client, in
+a process of its own, subscribed to every topic and counting what it receives), then with
+``record.publish = false`` (nothing put on Zenoh). The JSON's ``live`` holds the three runs'
+latency and misses, the p99 difference with the viewer against without, and the cost of
+publishing itself (no viewer against publish off).
+
 First a bare pacing loop (the supervisor's clock alone, no nodes) measures the machine's own
 floor: on a shared VM the hypervisor's stalls skip slots whatever rths does. Prints per run:
 steps, misses (late steps + skipped slots), whole-step latency p50/p99/p99.9/max (µs, Tick
@@ -21,6 +28,7 @@ Example::
     python bench/loop.py                       # 60 s at 500 Hz, then the rate search
     python bench/loop.py --duration 10 --rates 500 --json
     python bench/loop.py -c deploy/bench.toml  # with SCHED_FIFO, affinity, mlockall
+    python bench/loop.py --duration 60 --rates --live --json  # the live view's cost
 """
 
 from __future__ import annotations
@@ -43,7 +51,7 @@ sys.path.insert(0, str(ROOT))
 
 from daemon.config.root import RthsConfig, config_from_mapping, load_config  # noqa: E402
 from daemon.log.reader import LogReader  # noqa: E402
-from daemon.loop.launcher import run_loop  # noqa: E402
+from daemon.loop.launcher import LiveView, run_loop  # noqa: E402
 from daemon.loop.report import percentiles, summary  # noqa: E402
 
 HOPS = (
@@ -84,10 +92,33 @@ def bench_config(base: RthsConfig, rate_hz: float, duration_s: float) -> RthsCon
     return config_from_mapping(data, "bench")
 
 
-def one_run(cfg: RthsConfig, keep: Path | None) -> dict[str, Any]:
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def one_run(cfg: RthsConfig, keep: Path | None, live: bool = False) -> dict[str, Any]:
     tmp = Path(tempfile.mkdtemp(prefix="rths-bench-"))
+    client = None
     try:
-        res = run_loop(cfg, record=tmp / "bench.mcap")
+        view = None
+        if live:
+            import subprocess
+
+            view = LiveView(port=_free_port())
+            # the viewer in a process of its own (a thread here would share the supervisor's
+            # GIL): it connects, retrying, once run_loop has started the server, before the
+            # first tick, and counts what it receives until the server closes
+            client = subprocess.Popen(
+                [sys.executable, "-m", "tests.support.foxglove_ws", f"ws://127.0.0.1:{view.port}"],
+                cwd=ROOT,
+                stdout=subprocess.PIPE,
+                text=True,
+            )
+        res = run_loop(cfg, record=tmp / "bench.mcap", live=view)
         s = summary(res)
         hops: dict[str, Any] = {}
         if res.record_path is not None and res.record_path.exists():
@@ -116,9 +147,28 @@ def one_run(cfg: RthsConfig, keep: Path | None) -> dict[str, Any]:
             "hops_us": hops,
             "rt": s["rt"],
             "recorder": s["recorder"],
+            "live": None if client is None else {"url": res.live_url} | _viewer_counts(client),
         }
     finally:
+        if client is not None and client.poll() is None:
+            client.kill()
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _viewer_counts(client: Any) -> dict[str, Any]:
+    """What the viewer process received (it ends when the server closes)."""
+    import subprocess
+
+    try:
+        out, _ = client.communicate(timeout=15)
+    except subprocess.TimeoutExpired:
+        client.terminate()
+        out, _ = client.communicate(timeout=5)
+    try:
+        got = json.loads(out.strip().splitlines()[-1])
+    except (ValueError, IndexError):
+        return {"client_subscribed": False, "client_received": {}}
+    return {"client_subscribed": got["subscribed"], "client_received": got["received"]}
 
 
 def bare_clock(cfg: RthsConfig, seconds: float) -> dict[str, Any]:
@@ -186,6 +236,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--baseline", type=float, default=10.0, help="bare pacing loop first, s (10; 0: none)"
     )
+    ap.add_argument(
+        "--live",
+        action="store_true",
+        help="run the main run again with the live view (server + a subscribed client)",
+    )
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
     base = load_config(args.config)
@@ -205,6 +260,26 @@ def main(argv: list[str] | None = None) -> int:
     main_run = one_run(bench_config(base, args.rate, args.duration), args.keep)
     if not args.json:
         print("main  " + _line(main_run), flush=True)
+    live = None
+    if args.live:
+        cfg = bench_config(base, args.rate, args.duration)
+        with_live = one_run(cfg, None, live=True)
+        data = cfg.model_dump(mode="json")
+        data["record"]["publish"] = False
+        unpublished = one_run(config_from_mapping(data, "bench, record.publish = false"), None)
+        keys = ("steps", "misses", "latency_us")
+        p99 = [r["latency_us"]["p99"] for r in (main_run, with_live, unpublished)]
+        live = {
+            "without": {k: main_run[k] for k in keys},
+            "with": {k: with_live[k] for k in (*keys, "live")},
+            "unpublished": {k: unpublished[k] for k in keys},
+            "p99_difference_us": None if None in p99[:2] else p99[1] - p99[0],
+            "p99_publish_cost_us": None if None in p99[::2] else p99[0] - p99[2],
+        }
+        if not args.json:
+            got = with_live["live"]["client_received"].get("/rths/step", 0)
+            print(f"live  {_line(with_live)}  (viewer got {got:,} steps)", flush=True)
+            print(f"nopub {_line(unpublished)}  (record.publish = false)", flush=True)
     search = []
     best = None
     for rate in args.rates:
@@ -229,6 +304,7 @@ def main(argv: list[str] | None = None) -> int:
         "bare_clock": floor,
         "main": main_run,
         "search": search,
+        "live": live,
         "max_rate_hz_within_miss_ratio": best,
         "max_miss_ratio": args.max_miss_ratio,
         "wall_s": time.time() - t0,

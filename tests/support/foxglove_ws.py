@@ -189,3 +189,27 @@ class FoxgloveClient:
     def messages(self, topic: str) -> list[dict[str, Any]]:
         with self._lock:
             return [r.message for r in self.received if r.topic == topic]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m tests.support.foxglove_ws URL [TOPIC ...]``: connect (retrying for 120 s),
+    subscribe, count until the server closes the connection or SIGTERM, print the counts as
+    JSON (the loop benchmark's viewer, in a process of its own)."""
+    import signal
+    import sys
+
+    args = sys.argv[1:] if argv is None else argv
+    topics = tuple(args[1:]) or ("/rths/step", "/rths/event", "/rths/status")
+    client = FoxgloveClient(args[0], topics=topics, keep=False)
+    done = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: done.set())
+    client.start(connect_timeout_s=120.0)
+    while not done.is_set() and client._thread is not None and client._thread.is_alive():
+        done.wait(0.1)
+    client.close()
+    print(json.dumps({"subscribed": client.subscribed.is_set(), "received": client.counts}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
