@@ -12,6 +12,9 @@ a replay publishes under ``rths_replay/<run_id>/`` (:meth:`Keys.replay`)::
     rths/<run_id>/status/<node>        Status           node → supervisor
     rths/<run_id>/alive/<node>         liveliness token of each node
     rths/<run_id>/info/<node>          queryable: the node's manifest and RT settings (JSON)
+    rths/<run_id>/log/<name>           each MCAP record as it is written (record JSON,
+                                       attachment log_time u64 LE ns); a replay uses the same
+                                       under rths_replay/<run_id>/log/<name>
 """
 
 from __future__ import annotations
@@ -149,7 +152,8 @@ class Keys:
         return f"{self.prefix}/out/{node}"
 
     def log(self, topic: str) -> str:
-        """Key a replay publishes the MCAP channel ``topic`` on: ``/rths/step`` → ``…/log/step``."""
+        """Key the records of MCAP channel ``topic`` go out on: ``/rths/step`` → ``…/log/step``
+        (the recorder of a live run, ``rths replay`` under the replay root)."""
         name = str(topic).removeprefix(f"/{ROOT}/").strip("/")
         if not name or _KEY_CHUNK.fullmatch(name) is None:
             raise ValueError(f"topic {topic!r} cannot be one chunk of a key expression")
