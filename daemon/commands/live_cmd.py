@@ -166,7 +166,7 @@ def echo_cmd(
     with stop_on_signals() as stop:
         rep = echo(
             zcfg, connect, topic, emit=emit, stop=stop, run_id=run_id, replay=replay,
-            rate=rate, count=count, wait_s=wait, say=_say,
+            rate=rate, count=count, wait_s=wait, backlog=1000 if as_json else 20, say=_say,
         )  # fmt: skip
     c = rep.counts
     dropped = []

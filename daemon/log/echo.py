@@ -3,7 +3,8 @@
 
 :class:`EchoBuffer` sits between the Zenoh thread and the printing thread: ``--rate N`` keeps
 at most one record per 1/N s (the rest are dropped and counted), and a bounded backlog drops
-(and counts) what a slow terminal cannot keep up with, so the subscriber never waits.
+(and counts) the oldest records a slow terminal has not printed yet, so the subscriber never
+waits and what is printed stays current.
 :func:`record_lines` and :func:`record_table` format one record: its JSON as recorded, or a
 field / value / unit table.
 """
@@ -81,7 +82,8 @@ class EchoBuffer:
     rate
         At most this many records per second (1/s); None: all.
     backlog
-        Records that may wait to be printed; beyond, the newest are dropped.
+        Records that may wait to be printed; beyond, the oldest waiting is dropped (what is
+        printed stays current).
     clock
         Monotonic clock (s).
     """
@@ -118,8 +120,8 @@ class EchoBuffer:
             self._next = now + self._period
         with self._cv:
             if len(self._q) >= self._max:
+                self._q.popleft()
                 c.dropped_behind += 1
-                return
             self._q.append(sample)
             self._cv.notify()
 
@@ -230,6 +232,7 @@ def echo(
     rate: float | None = None,
     count: int | None = None,
     wait_s: float = 10.0,
+    backlog: int = 1000,
     say: Callable[[str], None] = lambda _text: None,
 ) -> EchoReport:
     """Print a topic's records of a live run or a replay as they arrive.
@@ -252,6 +255,8 @@ def echo(
         Stop after this many records.
     wait_s
         How long to wait for a run to come up when none is named (s).
+    backlog
+        Records that may wait for ``emit`` (:class:`EchoBuffer`).
 
     Stops at ``count``, when ``stop`` is set, or when the live run's supervisor token goes
     (after the records still in flight).
@@ -268,7 +273,7 @@ def echo(
         raise InputError("give --run-id or --replay, not both")
     if count is not None and count < 1:
         raise InputError(f"--count must be at least 1, got {count}")
-    buf = EchoBuffer(topic, rate)
+    buf = EchoBuffer(topic, rate, backlog)
     conf = viewer_config(zcfg, connect)
     t0 = time.monotonic()
     with open_session(conf) as session:

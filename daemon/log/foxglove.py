@@ -346,12 +346,15 @@ def start_live_server(
     )  # fmt: skip
     child = LiveServerProcess(proc, log_path, log, f"ws://{host}:{port}")
     end = time.monotonic() + ready_timeout_s
-    while not ready.exists():
-        if proc.poll() is not None or time.monotonic() > end:
-            child.stop(1.0)
-            why = "exited" if proc.returncode is not None else "did not serve in time"
-            raise InputError(f"the live view server {why}:\n{child.tail()}")
-        time.sleep(0.05)
+    try:
+        while not ready.exists():
+            if proc.poll() is not None or time.monotonic() > end:
+                why = "exited" if proc.returncode is not None else "did not serve in time"
+                raise InputError(f"the live view server {why}:\n{child.tail()}")
+            time.sleep(0.05)
+    except BaseException:  # that, or a Ctrl-C meanwhile: leave nothing running
+        child.stop(1.0)
+        raise
     child.url = ready.read_text(encoding="utf-8").strip() or child.url
     ready.unlink()
     return child

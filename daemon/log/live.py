@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import queue
+import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -206,7 +207,8 @@ class RunWatch:
     """
 
     def __init__(self, session: Any) -> None:
-        self.alive: set[str] = set()
+        self._alive: set[str] = set()
+        self._lock = threading.Lock()
         self._events: queue.SimpleQueue[RunEvent] = queue.SimpleQueue()
         self._sub = session.liveliness().declare_subscriber(
             SUPERVISORS_ALIVE, self._on_token, history=True
@@ -219,8 +221,15 @@ class RunWatch:
         if len(parts) != 4:
             return
         up = sample.kind == zenoh.SampleKind.PUT
-        (self.alive.add if up else self.alive.discard)(parts[1])
+        with self._lock:
+            (self._alive.add if up else self._alive.discard)(parts[1])
         self._events.put(RunEvent(parts[1], up, time.monotonic()))
+
+    @property
+    def alive(self) -> set[str]:
+        """The run ids whose supervisor token is up now (a copy)."""
+        with self._lock:
+            return set(self._alive)
 
     def next_event(self, timeout_s: float | None) -> RunEvent | None:
         """The next token change, waiting up to ``timeout_s`` (s; None: forever)."""

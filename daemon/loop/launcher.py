@@ -287,8 +287,8 @@ def run_loop(
         stats = None
         if recorder is not None:
             stats = recorder.finish(_result_meta(outcome, codes))
-        if viewer is not None:
-            viewer.stop()
+        if viewer is not None and viewer.stop() not in (0, None):
+            log.warning("the live view server exited with %s: see live.log", viewer.proc.returncode)
         sup_log.removeHandler(handler)
         handler.close()
     failed = {n for n, rc in codes.items() if rc != 0} if outcome.clean else set(children)

@@ -46,11 +46,11 @@ def test_rate_keeps_one_per_period_and_counts_the_rest() -> None:
             EchoBuffer(STEP_TOPIC, rate=bad)
 
 
-def test_backlog_drops_the_newest_when_printing_falls_behind() -> None:
+def test_backlog_drops_the_oldest_when_printing_falls_behind() -> None:
     buf = EchoBuffer(STEP_TOPIC, backlog=5)
     for k in range(12):
         buf.offer(_sample(k))
-    assert [decode(buf.take(0.0))["step"] for _ in range(5)] == [0, 1, 2, 3, 4]  # type: ignore[arg-type]
+    assert [decode(buf.take(0.0))["step"] for _ in range(5)] == [7, 8, 9, 10, 11]  # type: ignore[arg-type]
     assert buf.take(0.0) is None and buf.counts.dropped_behind == 7
 
 
