@@ -65,6 +65,7 @@ def test_two_benches_on_one_network_do_not_cross(
         watches += [wa, wb]
         # a third observer on the whole rths/** tree: both runs are on this one network
         seen: dict[str, set[bytes]] = {"a": set(), "b": set()}
+        logged: dict[str, set[str]] = {"a": set(), "b": set()}
         strays: list[str] = []
         dec_a = Decoder(runs["a"])
 
@@ -72,6 +73,9 @@ def test_two_benches_on_one_network_do_not_cross(
             key = str(sample.key_expr)
             data = sample.payload.to_bytes()
             for name, rid in runs.items():
+                if key.startswith(f"rths/{rid}/log/"):  # its records as logged (JSON)
+                    logged[name].add(key.rsplit("/", 1)[1])
+                    return
                 if key.startswith(f"rths/{rid}/") and len(data) >= 10:
                     seen[name].add(data[2:10])
             if key.startswith(f"rths/{runs['a']}/"):
@@ -119,6 +123,7 @@ def test_two_benches_on_one_network_do_not_cross(
     # the wide observer saw both runs, each under its own tag only, and nothing foreign on A
     assert seen["a"] == {run_tag(runs["a"])} and seen["b"] == {run_tag(runs["b"])}
     assert strays == []
+    assert logged["a"] >= {"step", "status", "event"} and logged["b"] >= {"step", "status"}
 
     # A's numerical node rejected every forced message as another run's; B's saw none
     def last_status(path: Path, node: str) -> Any:
