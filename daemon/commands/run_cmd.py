@@ -71,14 +71,16 @@ def _run(
         refresh_per_second=2,
     )
     task = progress.add_task("run", total=max(1, round(cfg.loop.duration_s / cfg.step_dt)))
-    view = LiveView(live_host, live_port) if live else None
-    if view is not None:
+
+    def live_ready(url: str) -> None:
         err_console.print(
-            f"live view: Foxglove, Open connection, Foxglove WebSocket, ws://{live_host}:"
-            f"{live_port} (layout deploy/foxglove-layout.json)",
+            f"live view: Foxglove, Open connection, Foxglove WebSocket, {url} "
+            "(layout deploy/foxglove-layout.json)",
             highlight=False,
             markup=False,
         )
+
+    view = LiveView(live_host, live_port, live_ready) if live else None
     with progress:
         res = run_loop(
             cfg,
@@ -133,7 +135,10 @@ def run(
         ),
     ] = False,
     live_port: Annotated[
-        int, typer.Option("--live-port", min=0, max=65535, help="With --live: WebSocket port.")
+        int,
+        typer.Option(
+            "--live-port", min=0, max=65535, help="With --live: WebSocket port (0: a free one)."
+        ),
     ] = 8765,
     live_host: Annotated[
         str, typer.Option("--live-host", help="With --live: address to serve on.")

@@ -92,6 +92,9 @@ class LiveView:
 
     host: str = "127.0.0.1"
     port: int = 8765
+    """WebSocket port (0: a free one)."""
+    on_ready: Callable[[str], None] | None = None
+    """Called with the server's URL once it serves, before the nodes start."""
 
 
 @dataclass
@@ -241,6 +244,8 @@ def run_loop(
             run_id=rid, connect=connect, host=live.host, port=live.port, config=cfg_path,
             log_path=logs_dir / "live.log",
         )  # fmt: skip
+        if live.on_ready is not None:
+            live.on_ready(viewer.url)
     recorder = None
     if record_path is not None:
         try:
