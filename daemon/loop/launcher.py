@@ -221,7 +221,9 @@ def run_loop(
     else:
         record_path = None
     if live is not None and (record_path is None or not cfg.record.publish):
-        why = "--no-record" if record_path is None else "record.publish = false"
+        why = "record.publish = false"
+        if record_path is None:
+            why = "record.enabled = false" if record is True else "--no-record"
         raise InputError(f"--live shows the records the run logs and publishes: drop {why}")
     if record_path is not None:
         check_record_path(record_path)
