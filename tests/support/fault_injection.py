@@ -185,7 +185,7 @@ class FloodStats:
 
 
 class RunWatch:
-    """Two Zenoh sessions on a run's network: one watches every key, one publishes floods.
+    """Two Zenoh sessions on a run's network: one watches every wire message, one floods.
 
     Both connect to the supervisor's endpoint and meet the nodes by gossip; they listen on
     nothing, so no other process connects to them and the flood never reaches the watcher.
@@ -214,8 +214,12 @@ class RunWatch:
             c.insert_json5("scouting/multicast/enabled", "false")
             self._sessions.append(zenoh.open(c))
         self.session, self.flood_session = self._sessions
+        # the wire messages of the run (not its JSON records on log/*, which the supervisor
+        # publishes for viewers: decoding them here would only load this process)
+        k = self.keys
+        wire = (k.tick, k.command, f"{k.prefix}/out/*", k.events_all, k.status_all)
         self._subs = [
-            self.session.declare_subscriber(self.keys.everything, self._on_sample),
+            *(self.session.declare_subscriber(key, self._on_sample) for key in wire),
             self.session.liveliness().declare_subscriber(
                 self.keys.alive_all, self._on_alive, history=True
             ),

@@ -36,6 +36,8 @@ RTHS = (sys.executable, "-m", "daemon.cli")
 def test_two_benches_on_one_network_do_not_cross(
     tmp_path: Path, replays_exactly: Callable[[RthsConfig, Path], int]
 ) -> None:
+    import zenoh
+
     (router_ep,) = resolve_listen(["tcp/127.0.0.1:0"])
     router = subprocess.Popen(
         [*RTHS, "router", "--listen", router_ep, "--json"],
@@ -93,7 +95,11 @@ def test_two_benches_on_one_network_do_not_cross(
         # run B's ticks forced onto run A's tick key, at 600 Hz for 1 s
         tick_a = f"rths/{runs['a']}/tick"
         assert wa.wait_links([tick_a])
-        pub = wa.flood_session.declare_publisher(tick_a)
+        # BLOCK: every forced message leaves this process, however loaded it is (the wide
+        # observer above takes both runs' messages and records in this process too)
+        pub = wa.flood_session.declare_publisher(
+            tick_a, congestion_control=zenoh.CongestionControl.BLOCK
+        )
         enc_b = Encoder(runs["b"])
         sent = 0
         t0 = nxt = time.monotonic()
