@@ -9,8 +9,9 @@ subscriber (:func:`subscribe_log`) serves both, the root chosen by :func:`log_ke
 
 - Supervisor side: :func:`publish_records` hands the run's :class:`~daemon.log.recorder.Recorder`
   a :class:`ZenohTap` on the supervisor's session. The recorder's writer thread calls it, off
-  the loop; its publishers drop rather than block when a link is congested and sit at Zenoh's
-  ``data`` priority, below the loop's ``real_time`` messages.
+  the loop; it puts nothing while no viewer subscribes, and its publishers drop rather than
+  block when a link is congested and sit at Zenoh's ``data`` priority, below the loop's
+  ``real_time`` messages.
 - Viewer side (``rths live``, ``rths echo``): :func:`viewer_config` (a peer that listens on
   nothing and connects to the run), :func:`subscribe_log`, and :class:`RunWatch`, the
   supervisors' liveliness tokens ``rths/*/alive/supervisor`` that tell which run is on.
@@ -56,6 +57,10 @@ SUPERVISORS_ALIVE = f"{ROOT}/*/alive/{SUPERVISOR}"
 class ZenohTap:
     """The recorder's tap: puts each record on its log key of the run (see the module doc).
 
+    A record of a topic that no subscriber matches is not put at all (a matching listener per
+    publisher keeps the flag): with no viewer, publishing costs a dictionary look-up per
+    record. :attr:`sent` counts the records put, by topic.
+
     Parameters
     ----------
     session
@@ -70,30 +75,44 @@ class ZenohTap:
         import zenoh
 
         self._pubs: dict[str, Any] = {}
+        self._listeners: list[Any] = []
+        self._matching: dict[str, bool] = dict.fromkeys(topics, False)
+        self.sent: dict[str, int] = dict.fromkeys(topics, 0)
         try:
             for t in topics:
-                self._pubs[t] = session.declare_publisher(
+                pub = session.declare_publisher(
                     keys.log(t),
                     encoding=zenoh.Encoding.APPLICATION_JSON,
                     congestion_control=zenoh.CongestionControl.DROP,
                     priority=zenoh.Priority.DATA,
                 )
+                self._pubs[t] = pub
+                self._listeners.append(pub.declare_matching_listener(self._on_matching(t)))
+                self._matching[t] = pub.matching_status.matching
         except BaseException:
             self.close()
             raise
         self._pack = LOG_TIME.pack
 
+    def _on_matching(self, topic: str) -> Callable[[Any], None]:
+        def cb(status: Any) -> None:  # a Zenoh thread: only the flag
+            self._matching[topic] = bool(status.matching)
+
+        return cb
+
     def __call__(self, topic: str, data: bytes, log_time_ns: int) -> None:
-        pub = self._pubs.get(topic)
-        if pub is not None:
-            pub.put(data, attachment=self._pack(log_time_ns))
+        if self._matching.get(topic):
+            self._pubs[topic].put(data, attachment=self._pack(log_time_ns))
+            self.sent[topic] += 1
 
     def close(self) -> None:
         """Undeclare the publishers (safe to call twice)."""
+        listeners, self._listeners = self._listeners, []
         pubs, self._pubs = self._pubs, {}
-        for p in pubs.values():
+        self._matching = {}
+        for x in (*listeners, *pubs.values()):
             with contextlib.suppress(Exception):  # the session may be closing
-                p.undeclare()
+                x.undeclare()
 
 
 @contextlib.contextmanager

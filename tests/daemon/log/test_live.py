@@ -143,3 +143,32 @@ def test_run_watch_sees_tokens_come_and_go() -> None:
         assert watch.next_event(0.2) is None
         late.undeclare()
         watch.close()
+
+
+@pytest.mark.zenoh
+def test_tap_puts_nothing_while_no_viewer_subscribes() -> None:
+    pub_ctx, sub_ctx = _sessions()
+    got = Collect()
+    data = b'{"step":1}'
+    with pub_ctx as pub_session, sub_ctx() as viewer:
+        tap = ZenohTap(pub_session, Keys("quiet"))
+        tap(STEP_TOPIC, data, 1)
+        assert tap.sent[STEP_TOPIC] == 0  # nobody listens: not put
+        subs = subscribe_log(viewer, log_keys("quiet"), got, topics=[STEP_TOPIC])
+        end = time.monotonic() + 10.0
+        while not tap._matching.get(STEP_TOPIC):
+            assert time.monotonic() < end, "the matching listener never fired"
+            time.sleep(0.01)
+        tap(STEP_TOPIC, data, 2)
+        tap(EVENT_TOPIC, b"{}", 3)  # no subscriber on the event key
+        assert [s.log_time for s in got.wait(1)] == [2]
+        assert tap.sent == {STEP_TOPIC: 1, EVENT_TOPIC: 0, STATUS_TOPIC: 0}
+        for s in subs:
+            s.undeclare()
+        while tap._matching.get(STEP_TOPIC):
+            assert time.monotonic() < end + 10.0, "the viewer's going was never seen"
+            time.sleep(0.01)
+        tap(STEP_TOPIC, data, 4)
+        assert tap.sent[STEP_TOPIC] == 1
+        tap.close()
+        tap(STEP_TOPIC, data, 5)  # closed: a no-op, not an error
