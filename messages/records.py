@@ -145,6 +145,11 @@ class StepRecord(Record):
     lat_return_us: float | None = _opt("hop: RigOutput sent → received by the supervisor", "us")
     lat_step_us: float | None = _opt("whole step: slot k's start → RigOutput received", "us")
     force_latency_us: float | None = _opt("slot k's start → F_ss(k) at the numerical node", "us")
+    deadline_us: float | None = _opt(
+        "the step's deadline: on time iff F_ss(k) reaches the numerical node within this of "
+        "slot k's start",
+        "us",
+    )
     compute_numerical_us: float | None = _opt("numerical node compute time", "us")
     compute_controller_us: float | None = _opt("controller node compute time", "us")
     compute_rig_us: float | None = _opt("rig node compute time", "us")
@@ -260,6 +265,7 @@ def step_record(
     rig: Sent | None,
     rig_received_ns: int | None,
     force_latency_us: float | None = None,
+    deadline_us: float | None = None,
     missing: Sequence[str] = (),
 ) -> StepRecord:
     """The :class:`StepRecord` of step k from the node outputs that arrived for it.
@@ -280,6 +286,8 @@ def step_record(
         When the supervisor received RigOutput(k) (ns, ``time.monotonic_ns()``), or None.
     force_latency_us
         Slot k's start → F_ss(k) at the numerical node (µs), as it reported, or None.
+    deadline_us
+        The deadline the step was judged against (µs, ``loop.deadline_s``).
     missing
         Names of the nodes whose output of step k never came.
     """
@@ -322,6 +330,7 @@ def step_record(
         consecutive_misses=consecutive_misses,
         f_ss_applied=f_ss_applied,
         force_latency_us=force_latency_us,
+        deadline_us=deadline_us,
         missing=",".join(missing) or None,
         **v,
     )

@@ -100,10 +100,13 @@ def _run(
     no_record: bool,
     run_id: str | None,
     as_json: bool,
+    live: bool = False,
+    live_port: int = 8765,
+    live_host: str = "127.0.0.1",
 ) -> int:
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-    from daemon.loop.launcher import run_loop
+    from daemon.loop.launcher import LiveView, run_loop
     from daemon.loop.report import summary, summary_table
 
     plan = plan_run(config, duration, record, no_record)
@@ -120,6 +123,16 @@ def _run(
         refresh_per_second=2,
     )
     task = progress.add_task("run", total=max(1, round(cfg.loop.duration_s / cfg.step_dt)))
+
+    def live_ready(url: str) -> None:
+        err_console.print(
+            f"live view: Foxglove, Open connection, Foxglove WebSocket, {url} "
+            "(layout deploy/foxglove-layout.json)",
+            highlight=False,
+            markup=False,
+        )
+
+    view = LiveView(live_host, live_port, live_ready) if live else None
     with progress:
         try:
             res = run_loop(
@@ -128,6 +141,7 @@ def _run(
                 record=plan.record,
                 progress=lambda done, total: progress.update(task, completed=done, total=total),
                 source=plan.source,
+                live=view,
             )
         except ConfigError as exc:  # preflight: name the options that set a bad value
             raise exc.with_origins(plan.origins) from None
@@ -155,6 +169,21 @@ def run(
         typer.Option("--run-id", help="Run id (key namespace); default: time + random."),
     ] = None,
     as_json: JsonOption = False,
+    live: Annotated[
+        bool,
+        typer.Option(
+            "--live", help="Serve the records to Foxglove as they are written (rths live)."
+        ),
+    ] = False,
+    live_port: Annotated[
+        int,
+        typer.Option(
+            "--live-port", min=0, max=65535, help="With --live: WebSocket port (0: a free one)."
+        ),
+    ] = 8765,
+    live_host: Annotated[
+        str, typer.Option("--live-host", help="With --live: address to serve on.")
+    ] = "127.0.0.1",
 ) -> int:
     """Run one real-time hybrid test: start the nodes, pace, record, stop safely."""
     return _run(
@@ -164,6 +193,9 @@ def run(
         no_record=no_record,
         run_id=run_id,
         as_json=as_json,
+        live=live,
+        live_port=live_port,
+        live_host=live_host,
     )
 
 

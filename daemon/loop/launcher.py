@@ -35,9 +35,10 @@ from messages.keys import SUPERVISOR, new_run_id, validate_run_id
 
 if TYPE_CHECKING:
     from daemon.config.root import RthsConfig
+    from daemon.log.foxglove import LiveServerProcess
     from daemon.log.recorder import Recorder, RecorderStats
 
-__all__ = ["Child", "RunResult", "capture_signals", "run_loop"]
+__all__ = ["Child", "LiveView", "RunResult", "capture_signals", "run_loop"]
 
 log = logging.getLogger("rths.supervisor")
 
@@ -86,6 +87,17 @@ class Child:
         return "\n".join(lines[-n:])
 
 
+@dataclass(frozen=True)
+class LiveView:
+    """``rths run --live``: a Foxglove WebSocket server (``rths live``) beside the run."""
+
+    host: str = "127.0.0.1"
+    port: int = 8765
+    """WebSocket port (0: a free one)."""
+    on_ready: Callable[[str], None] | None = None
+    """Called with the server's URL once it serves, before the nodes start."""
+
+
 @dataclass
 class RunResult:
     """Everything ``rths run`` reports."""
@@ -97,6 +109,8 @@ class RunResult:
     children: dict[str, int | None]
     child_tails: dict[str, str]
     cfg: RthsConfig
+    live_url: str | None = None
+    """Where the live view was served (``rths run --live``)."""
 
     @property
     def exit_code(self) -> int:
@@ -166,6 +180,7 @@ def run_loop(
     progress: Callable[[int, int], None] | None = None,
     source: str = "configuration",
     flags: StopFlags | None = None,
+    live: LiveView | None = None,
 ) -> RunResult:
     """Run one RTHS test: all checks first, then the processes; always finishes the log.
 
@@ -183,6 +198,10 @@ def run_loop(
         Name of the configuration for error messages.
     flags
         Stop flags to use (tests); signals are captured into them.
+    live
+        Serve the run's records to Foxglove from a child ``rths live`` process, started
+        before the nodes and stopped after the log is finished (its output in
+        ``<log dir>/live.log``).
 
     Raises
     ------
@@ -194,12 +213,23 @@ def run_loop(
     except ValueError as exc:
         raise InputError(f"--run-id: {exc}") from None
     record_path = record_path_for(cfg, record, rid)
+    if live is not None and (record_path is None or not cfg.record.publish):
+        why = "record.publish = false"
+        if record_path is None:
+            why = "record.enabled = false" if record is True else "--no-record"
+        raise InputError(f"--live shows the records the run logs and publishes: drop {why}")
     preflight(cfg, source, record_path=record_path)
     logs_dir, cfg_json = _prepare_files(cfg, record_path, rid)
     cfg_path = logs_dir / "config.json"
     listen = resolve_listen(cfg.zenoh.listen)
     connect = list(cfg.zenoh.connect) if cfg.zenoh.connect is not None else listen
-    recorder = _start_recorder(record_path, rid, cfg, listen, cfg_json)
+    viewer = _start_viewer(live, rid, connect, cfg_path, logs_dir)
+    try:
+        recorder = _start_recorder(record_path, rid, cfg, listen, cfg_json)
+    except BaseException:
+        if viewer is not None:
+            viewer.stop()
+        raise
     flags = flags or StopFlags()
     children: dict[str, Child] = {}
     outcome = RunOutcome(rid)
@@ -220,9 +250,29 @@ def run_loop(
             _kill_left(children)  # an exception before the reap: nothing left running
             if recorder is not None:
                 stats = recorder.finish(_result_meta(outcome, codes))
+            if viewer is not None and viewer.stop() not in (0, None):
+                log.warning("the live view exited with %s: see live.log", viewer.proc.returncode)
     failed = {n for n, rc in codes.items() if rc != 0} if outcome.completed else set(children)
     tails = {n: children[n].tail() for n in failed}
-    return RunResult(outcome, record_path, logs_dir, stats, codes, tails, cfg)
+    url = viewer.url if viewer is not None else None
+    return RunResult(outcome, record_path, logs_dir, stats, codes, tails, cfg, url)
+
+
+def _start_viewer(
+    live: LiveView | None, run_id: str, connect: list[str], cfg_path: Path, logs_dir: Path
+) -> LiveServerProcess | None:
+    """The live view's server, started first: a port in use stops the run before it starts."""
+    if live is None:
+        return None
+    from daemon.log.foxglove import start_live_server
+
+    viewer = start_live_server(
+        run_id=run_id, connect=connect, host=live.host, port=live.port, config=cfg_path,
+        log_path=logs_dir / "live.log",
+    )  # fmt: skip
+    if live.on_ready is not None:
+        live.on_ready(viewer.url)
+    return viewer
 
 
 def _prepare_files(cfg: RthsConfig, record_path: Path | None, run_id: str) -> tuple[Path, str]:

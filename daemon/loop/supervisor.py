@@ -37,6 +37,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from daemon.errors import ExitCode
+from daemon.log.live import publish_records
 from daemon.loop.policy import MissPolicy
 from daemon.loop.rt import apply_rt, freeze_gc, thaw_gc
 from daemon.transport.session import open_session, set_runtime_env, zenoh_config
@@ -361,7 +362,8 @@ class Supervisor:
         out = RunOutcome(self.run_id, rate_hz=1.0 / cfg.tick_period)
         out.miss_budget = cfg.loop.miss_budget
         t_start = time.monotonic()
-        with open_session(conf) as session:
+        publish = self.recorder if cfg.record.publish else None
+        with open_session(conf) as session, publish_records(publish, session, self.keys):
             keys = self.keys
             live = session.liveliness()
             token = live.declare_token(keys.alive(SUPERVISOR))
@@ -628,6 +630,7 @@ class Supervisor:
             rig=_sent(rig),
             rig_received_ns=rig_ns,
             force_latency_us=force_us,
+            deadline_us=run.deadline_ns / 1e3,
             missing=missing,
         )
         run.peaks.update(rec)

@@ -36,6 +36,8 @@ RTHS = (sys.executable, "-m", "daemon.cli")
 def test_two_benches_on_one_network_do_not_cross(
     tmp_path: Path, replays_exactly: Callable[[RthsConfig, Path], int]
 ) -> None:
+    import zenoh
+
     (router_ep,) = resolve_listen(["tcp/127.0.0.1:0"])
     router = subprocess.Popen(
         [*RTHS, "router", "--listen", router_ep, "--json"],
@@ -65,6 +67,7 @@ def test_two_benches_on_one_network_do_not_cross(
         watches += [wa, wb]
         # a third observer on the whole rths/** tree: both runs are on this one network
         seen: dict[str, set[bytes]] = {"a": set(), "b": set()}
+        logged: dict[str, set[str]] = {"a": set(), "b": set()}
         strays: list[str] = []
         dec_a = Decoder(runs["a"])
 
@@ -72,6 +75,9 @@ def test_two_benches_on_one_network_do_not_cross(
             key = str(sample.key_expr)
             data = sample.payload.to_bytes()
             for name, rid in runs.items():
+                if key.startswith(f"rths/{rid}/log/"):  # its records as logged (JSON)
+                    logged[name].add(key.rsplit("/", 1)[1])
+                    return
                 if key.startswith(f"rths/{rid}/") and len(data) >= 10:
                     seen[name].add(data[2:10])
             if key.startswith(f"rths/{runs['a']}/"):
@@ -89,7 +95,11 @@ def test_two_benches_on_one_network_do_not_cross(
         # run B's forces forced onto run A's force key (its clock's input), at 600 Hz for 1 s
         force_a = f"rths/{runs['a']}/out/rig"
         assert wa.wait_links([force_a])
-        pub = wa.flood_session.declare_publisher(force_a)
+        # BLOCK: every forced message leaves this process, however loaded it is (the wide
+        # observer above takes both runs' messages and records in this process too)
+        pub = wa.flood_session.declare_publisher(
+            force_a, congestion_control=zenoh.CongestionControl.BLOCK
+        )
         enc_b = Encoder(runs["b"])
         sent = 0
         t0 = nxt = time.monotonic()
@@ -120,6 +130,7 @@ def test_two_benches_on_one_network_do_not_cross(
     # the wide observer saw both runs, each under its own tag only, and nothing foreign on A
     assert seen["a"] == {run_tag(runs["a"])} and seen["b"] == {run_tag(runs["b"])}
     assert strays == []
+    assert logged["a"] >= {"step", "status", "event"} and logged["b"] >= {"step", "status"}
 
     # A's numerical node rejected every forced message as another run's; B's saw none
     def last_status(path: Path, node: str) -> Any:
