@@ -1,34 +1,31 @@
 """The rths rig UDP protocol: one command datagram per step, one reply; the single definition.
 
-The full specification, with the exchange rules, is ``deploy/udp-protocol.md``; this module is
-its executable form. Both datagrams are little-endian, no padding, and start with the same
-32-byte header::
+The full specification, with the exchange rules and a worked example in hex, is
+``deploy/udp-protocol.md``; this module is its executable form. Both datagrams are
+little-endian, without padding, and made of two field types only — eight ``uint32`` then
+``float64`` values — so that a real-time target packs them with one Byte Pack block::
 
-    offset size field     type  meaning
-    0      4    magic     4 B   b"RTHS"
-    4      1    version   u8    UDP_VERSION (1)
-    5      1    kind      u8    1 command (bridge → rig), 2 reply (rig → bridge)
-    6      2    reserved  u16   0
-    8      4    session   u32   chosen by the bridge at each activation; the reply echoes it
-    12     4    sequence  u32   command: 1, 2, 3, … within a session; the reply echoes it
-    16     8    step      u64   loop step index k; the reply echoes it
-    24     8    send_ns   u64   command: the bridge's monotonic clock (ns); the reply echoes it
+    offset type    field     meaning
+    0      uint32  magic     0x53485452 (the bytes "RTHS")
+    4      uint32  version   UDP_VERSION (2)
+    8      uint32  kind      1 command (bridge → rig), 2 reply (rig → bridge)
+    12     uint32  session   chosen by the bridge at each activation; the reply echoes it
+    16     uint32  sequence  1, 2, 3, … per datagram the bridge sends; the reply echoes it
+    20     uint32  step      loop step index k (mod 2**32); the reply echoes it
+    24     uint32  flags     command: CommandFlags; reply: ReplyStatus
+    28     uint32  reserved  0
 
-then the command payload (56 bytes in all)::
+then the command's values (48 bytes in all)::
 
-    32     8    u_c       f64   actuator displacement command (m)
-    40     8    current   f64   damper coil current command (A)
-    48     4    flags     u32   CommandFlags
-    52     4    reserved  u32   0
+    32     float64 u_c       actuator displacement command (m)
+    40     float64 current   damper coil current command (A)
 
-or the reply payload (72 bytes in all)::
+or the reply's (64 bytes in all)::
 
-    32     8    x_m       f64   measured actuator displacement (m)
-    40     8    v_m       f64   measured actuator velocity (m/s)
-    48     8    force     f64   measured damper force (N), positive resisting extension
-    56     8    current   f64   damper coil current in effect (A)
-    64     4    status    u32   ReplyStatus bits
-    68     4    reserved  u32   0
+    32     float64 x_m       measured actuator displacement (m)
+    40     float64 v_m       measured actuator velocity (m/s)
+    48     float64 force     measured damper force (N), positive resisting extension
+    56     float64 current   damper coil current in effect (A)
 
 :func:`decode_command` and :func:`decode_reply` never raise: any input gives the decoded
 datagram or a :class:`UdpRejection` with its :class:`UdpRejectReason`.
@@ -42,8 +39,10 @@ from typing import Any, NamedTuple
 
 __all__ = [
     "COMMAND_SIZE",
+    "DEFAULT_PORT",
     "HEADER_SIZE",
     "MAGIC",
+    "MAGIC_U32",
     "REPLY_SIZE",
     "UDP_VERSION",
     "CommandFlags",
@@ -61,15 +60,19 @@ __all__ = [
 
 MAGIC = b"RTHS"
 """First four bytes of every datagram."""
-UDP_VERSION = 1
-"""Protocol version carried in byte 4."""
+MAGIC_U32 = int.from_bytes(MAGIC, "little")
+"""The magic as the little-endian uint32 at offset 0 (0x53485452)."""
+UDP_VERSION = 2
+"""Protocol version carried at offset 4."""
+DEFAULT_PORT = 47800
+"""The rig's UDP port unless configured otherwise (``rig.udp.port``, ``rths rig-emulator``)."""
 
 
 class DatagramKind(IntEnum):
-    """Byte 5 of a datagram."""
+    """The ``kind`` field (offset 8)."""
 
     COMMAND = 1
-    """bridge → rig: the command of one step."""
+    """bridge → rig: the command of one step (or a probe)."""
     REPLY = 2
     """rig → bridge: the measurement answering one command."""
 
@@ -86,17 +89,20 @@ class CommandFlags(IntFlag):
     """First command of a session: the rig leaves a tripped (held) state and follows again."""
     FINAL = 8
     """Last command of a session: hold this position with zero current; no more will come."""
+    PROBE = 16
+    """A link check, sent before a session: answer at once with the present measurement and
+    status, and change nothing (no motion, no current, no session, no watchdog)."""
 
 
 class ReplyStatus(IntFlag):
-    """Bits of a reply's ``status``."""
+    """Bits of a reply's ``flags`` (its status)."""
 
     OK = 0
     TRIPPED = 1
     """The rig's own watchdog tripped (no commands in time): it holds its position with zero
     current and ignores commands until one carries RESET."""
     SAFE_STATE = 2
-    """The rig holds its position with zero current (after FINAL, or in a safe stop)."""
+    """The rig holds its position with zero current (after FINAL, in a safe stop, idle)."""
     STROKE_LIMIT = 4
     """The actuator is at its end stop."""
     FAULT = 8
@@ -109,11 +115,11 @@ class UdpRejectReason(IntEnum):
     """Why a datagram was refused: decoding (1–5) or matching it to a command (6–9)."""
 
     WRONG_SIZE = 1
-    """Not the size of its kind (56 B command, 72 B reply), or not even a header."""
+    """Not the size of its kind (48 B command, 64 B reply), or not even a header."""
     BAD_MAGIC = 2
     """Does not start with b"RTHS"."""
     WRONG_VERSION = 3
-    """Version byte is not UDP_VERSION."""
+    """Version is not UDP_VERSION."""
     WRONG_KIND = 4
     """A command where a reply was expected, or the other way round, or an unknown kind."""
     NON_FINITE = 5
@@ -144,7 +150,6 @@ class UdpCommand(NamedTuple):
     session: int
     sequence: int
     step: int
-    send_ns: int
     u_c: float
     """Actuator displacement command (m)."""
     current: float
@@ -159,8 +164,6 @@ class UdpReply(NamedTuple):
     session: int
     sequence: int
     step: int
-    send_ns: int
-    """The answered command's ``send_ns`` (echoed)."""
     x_m: float
     """Measured actuator displacement (m)."""
     v_m: float
@@ -173,41 +176,33 @@ class UdpReply(NamedTuple):
     """ReplyStatus bits."""
 
 
-_HEADER = struct.Struct("<4sBBHIIQQ")
-_COMMAND = struct.Struct("<4sBBHIIQQddII")
-_REPLY = struct.Struct("<4sBBHIIQQddddII")
+_HEADER = struct.Struct("<8I")
+_COMMAND = struct.Struct("<8I2d")
+_REPLY = struct.Struct("<8I4d")
 HEADER_SIZE = _HEADER.size
-"""Bytes of the common header (32)."""
+"""Bytes of the common header: eight uint32 (32)."""
 COMMAND_SIZE = _COMMAND.size
-"""Bytes of a command datagram (56)."""
+"""Bytes of a command datagram (48)."""
 REPLY_SIZE = _REPLY.size
-"""Bytes of a reply datagram (72)."""
+"""Bytes of a reply datagram (64)."""
 _U32 = 0xFFFFFFFF
 
 
 def encode_command(
-    session: int,
-    sequence: int,
-    step: int,
-    send_ns: int,
-    u_c: float,
-    current: float,
-    flags: int,
+    session: int, sequence: int, step: int, u_c: float, current: float, flags: int
 ) -> bytes:
-    """Pack a command datagram (56 bytes); floats are packed as they are."""
+    """Pack a command datagram (48 bytes); floats are packed as they are, ``step`` mod 2**32."""
     return _COMMAND.pack(
-        MAGIC,
+        MAGIC_U32,
         UDP_VERSION,
         DatagramKind.COMMAND,
-        0,
         session & _U32,
         sequence & _U32,
-        step,
-        send_ns,
-        u_c,
-        current,
+        step & _U32,
         int(flags) & _U32,
         0,
+        u_c,
+        current,
     )
 
 
@@ -215,29 +210,26 @@ def encode_reply(
     session: int,
     sequence: int,
     step: int,
-    send_ns: int,
     x_m: float,
     v_m: float,
     force: float,
     current: float,
     status: int,
 ) -> bytes:
-    """Pack a reply datagram (72 bytes); floats are packed as they are."""
+    """Pack a reply datagram (64 bytes); floats are packed as they are, ``step`` mod 2**32."""
     return _REPLY.pack(
-        MAGIC,
+        MAGIC_U32,
         UDP_VERSION,
         DatagramKind.REPLY,
-        0,
         session & _U32,
         sequence & _U32,
-        step,
-        send_ns,
+        step & _U32,
+        int(status) & _U32,
+        0,
         x_m,
         v_m,
         force,
         current,
-        int(status) & _U32,
-        0,
     )
 
 
@@ -248,8 +240,10 @@ def _check_header(data: Any, size: int, kind: DatagramKind) -> UdpRejection | No
     if n < HEADER_SIZE:
         return UdpRejection(UdpRejectReason.WRONG_SIZE, f"{n} bytes, header needs {HEADER_SIZE}")
     magic, version, got_kind = _HEADER.unpack_from(data)[:3]
-    if magic != MAGIC:
-        return UdpRejection(UdpRejectReason.BAD_MAGIC, f"magic {bytes(magic)!r}")
+    if magic != MAGIC_U32:
+        return UdpRejection(
+            UdpRejectReason.BAD_MAGIC, f"magic {bytes(data[:4])!r}, expected {MAGIC!r}"
+        )
     if version != UDP_VERSION:
         return UdpRejection(
             UdpRejectReason.WRONG_VERSION, f"version {version}, expected {UDP_VERSION}"
@@ -273,10 +267,10 @@ def decode_command(data: Any) -> UdpCommand | UdpRejection:
         bad = _check_header(data, COMMAND_SIZE, DatagramKind.COMMAND)
         if bad is not None:
             return bad
-        _, _, _, _, session, seq, step, send_ns, u_c, cur, flags, _ = _COMMAND.unpack_from(data)
+        _, _, _, session, seq, step, flags, _, u_c, cur = _COMMAND.unpack_from(data)
         if u_c - u_c != 0.0 or cur - cur != 0.0:
             return UdpRejection(UdpRejectReason.NON_FINITE, f"u_c = {u_c}, current = {cur}")
-        return UdpCommand(session, seq, step, send_ns, u_c, cur, flags)
+        return UdpCommand(session, seq, step, u_c, cur, flags)
     except Exception as exc:  # pragma: no cover - never raise into a loop
         return UdpRejection(UdpRejectReason.WRONG_SIZE, f"{type(exc).__name__}: {exc}")
 
@@ -292,14 +286,12 @@ def decode_reply(data: Any) -> UdpReply | UdpRejection:
         bad = _check_header(data, REPLY_SIZE, DatagramKind.REPLY)
         if bad is not None:
             return bad
-        (_, _, _, _, session, seq, step, send_ns, x_m, v_m, force, cur, status, _) = (
-            _REPLY.unpack_from(data)
-        )
+        _, _, _, session, seq, step, status, _, x_m, v_m, force, cur = _REPLY.unpack_from(data)
         s = x_m + v_m + force + cur
         if s - s != 0.0:
             for name, v in (("x_m", x_m), ("v_m", v_m), ("force", force), ("current", cur)):
                 if v - v != 0.0:
                     return UdpRejection(UdpRejectReason.NON_FINITE, f"{name} = {v}")
-        return UdpReply(session, seq, step, send_ns, x_m, v_m, force, cur, status)
+        return UdpReply(session, seq, step, x_m, v_m, force, cur, status)
     except Exception as exc:  # pragma: no cover - never raise into a loop
         return UdpRejection(UdpRejectReason.WRONG_SIZE, f"{type(exc).__name__}: {exc}")

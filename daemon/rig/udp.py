@@ -10,6 +10,11 @@ steps in a row trip the watchdog (safe stop).
 The bridge ``connect``\\ s its socket to the rig's address, so datagrams from anywhere else are
 dropped by the kernel, and an unreachable rig (ICMP port unreachable) shows up as a refused
 receive, counted like a missing reply.
+
+Configure proves the link before anything moves: it sends PROBE commands (session 0, which the
+rig answers with its present measurement, changing nothing) until one is answered or
+``rig.udp.probe_timeout_s`` passes; a refused probe (nothing listens on that port) fails at
+once, with the endpoint and the cause in :attr:`~daemon.rig.interface.RigBackend.error_message`.
 """
 
 from __future__ import annotations
@@ -29,6 +34,7 @@ from messages.rig_udp import (
     ReplyStatus,
     UdpRejection,
     UdpRejectReason,
+    UdpReply,
     decode_reply,
     encode_command,
 )
@@ -39,6 +45,8 @@ if TYPE_CHECKING:
 __all__ = ["UdpBridge"]
 
 _RECV_BYTES = 2048
+_PROBE_RESEND_S = 0.1
+"""A probe not answered within this is sent again (a datagram may be lost)."""
 
 
 class UdpBridge(RigBackend):
@@ -56,6 +64,12 @@ class UdpBridge(RigBackend):
         self.sequence = 0
         self._answered: deque[int] = deque(maxlen=64)
         self._first = True
+        self.probe_reply: UdpReply | None = None
+        """The rig's answer to the link probe of :meth:`configure`."""
+
+    @property
+    def endpoint(self) -> str:
+        return f"udp {self.settings.host}:{self.settings.port}"
 
     # -- lifecycle -----------------------------------------------------------------------------
 
@@ -72,10 +86,60 @@ class UdpBridge(RigBackend):
                 sock.close()
                 raise
         except OSError as exc:
-            self.error_message = f"udp rig {s.host}:{s.port}: {exc}"
+            self.error_message = f"udp rig {s.host}:{s.port}: {exc.strerror or exc}"
             return ReturnType.ERROR
         self.sock = sock
+        why = self._probe()
+        if why is not None:
+            self.error_message = f"udp rig {s.host}:{s.port}: {why}"
+            self.on_cleanup()
+            return ReturnType.ERROR
         return ReturnType.OK
+
+    def _probe(self) -> str | None:
+        """Send PROBE commands until one is answered; None, or why the rig did not answer."""
+        sock = self.sock
+        assert sock is not None
+        timeout = self.settings.probe_timeout_s
+        end = time.monotonic() + timeout
+        sent: set[int] = set()
+        seq = 0
+        resend = 0.0
+        fd = sock.fileno()
+        while True:
+            now = time.monotonic()
+            if now >= end:
+                return (
+                    f"no answer to {len(sent)} probe(s) within {timeout:g} s (is the rig's "
+                    "controller running, and listening on this port?)"
+                )
+            if now >= resend:
+                seq += 1
+                sent.add(seq)
+                resend = now + _PROBE_RESEND_S
+                try:
+                    sock.send(encode_command(0, seq, 0, 0.0, 0.0, CommandFlags.PROBE))
+                except ConnectionRefusedError:
+                    return "Connection refused (nothing listens on this port)"
+                except BlockingIOError:
+                    pass
+                except OSError as exc:
+                    return f"probe not sent: {exc.strerror or exc}"
+            r, _, _ = select.select((fd,), (), (), max(0.0, min(end, resend) - time.monotonic()))
+            if not r:
+                continue
+            try:
+                data = sock.recv(_RECV_BYTES)
+            except BlockingIOError:
+                continue
+            except ConnectionRefusedError:
+                return "Connection refused (nothing listens on this port)"
+            except OSError as exc:
+                return f"probe: {exc.strerror or exc}"
+            rep = decode_reply(data)
+            if isinstance(rep, UdpReply) and rep.session == 0 and rep.sequence in sent:
+                self.probe_reply = rep
+                return None
 
     def on_activate(self) -> ReturnType:
         self.session = int.from_bytes(os.urandom(4), "little") or 1
@@ -114,9 +178,7 @@ class UdpBridge(RigBackend):
             self.error_message = "udp bridge not configured"
             return False
         self.sequence = (self.sequence + 1) & 0xFFFFFFFF
-        data = encode_command(
-            self.session, self.sequence, step, time.monotonic_ns(), u, current, flags
-        )
+        data = encode_command(self.session, self.sequence, step, u, current, flags)
         try:
             sock.send(data)
         except (BlockingIOError, ConnectionRefusedError):

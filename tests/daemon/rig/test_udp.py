@@ -1,12 +1,14 @@
 """The udp bridge against scripted rigs that misbehave: malformed replies, sequences from the
 past, duplicates, NaN forces, a rig that never answers, a rig reporting a fault — each counted,
-reported, and a safe stop where the rig's safety needs it."""
+reported, and a safe stop where the rig's safety needs it; a rig that is not there fails
+configure at once, naming the endpoint."""
 
 from __future__ import annotations
 
 import math
 import socket
 import threading
+import time
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -37,7 +39,6 @@ def _ok(c: UdpCommand, **kw: float) -> bytes:
         c.session,
         c.sequence,
         c.step,
-        c.send_ns,
         v["x_m"],
         v["v_m"],
         v["force"],
@@ -47,10 +48,13 @@ def _ok(c: UdpCommand, **kw: float) -> bytes:
 
 
 class FakeRig:
-    """A UDP peer answering every command with what ``script(cmd, history)`` returns."""
+    """A UDP peer answering every command with what ``script(cmd, history)`` returns; probes
+    are answered at once (``probes`` False: not at all) and kept out of the history."""
 
-    def __init__(self, script: Script) -> None:
+    def __init__(self, script: Script, probes: bool = True) -> None:
         self.script = script
+        self.probes = probes
+        self.probed = 0
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(0.05)
@@ -68,6 +72,11 @@ class FakeRig:
                 continue
             c = decode_command(data)
             assert isinstance(c, UdpCommand)
+            if c.flags & CommandFlags.PROBE:
+                self.probed += 1
+                if self.probes:
+                    self.sock.sendto(_ok(c, x_m=0.0, status=ReplyStatus.SAFE_STATE), addr)
+                continue
             self.history.append(c)
             for out in self.script(c, self.history):
                 self.sock.sendto(out, addr)
@@ -82,8 +91,8 @@ class FakeRig:
 def fake() -> Iterator[Callable[[Script], FakeRig]]:
     made: list[FakeRig] = []
 
-    def make(script: Script) -> FakeRig:
-        r = FakeRig(script)
+    def make(script: Script, probes: bool = True) -> FakeRig:
+        r = FakeRig(script, probes)
         made.append(r)
         return r
 
@@ -195,8 +204,8 @@ def test_replies_from_the_past_never_count_and_trip_the_watchdog(
 
 def test_foreign_session_and_unsolicited_sequence(fake: Any, bridge_config: Any) -> None:
     def script(c: UdpCommand, h: list[UdpCommand]) -> list[bytes]:
-        foreign = encode_reply(c.session ^ 1, c.sequence, c.step, 0, 0.0, 0.0, 0.0, 0.0, 0)
-        ahead = encode_reply(c.session, c.sequence + 5, c.step, 0, 0.0, 0.0, 0.0, 0.0, 0)
+        foreign = encode_reply(c.session ^ 1, c.sequence, c.step, 0.0, 0.0, 0.0, 0.0, 0)
+        ahead = encode_reply(c.session, c.sequence + 5, c.step, 0.0, 0.0, 0.0, 0.0, 0)
         return [foreign, ahead, _ok(c)]
 
     rig = fake(script)
@@ -213,14 +222,38 @@ def test_a_rig_that_never_answers_trips_the_watchdog(fake: Any, bridge_config: A
     assert ev[-1].reason is Reason.RIG_WATCHDOG and "3 consecutive" in ev[-1].message
 
 
-def test_no_rig_at_all_is_refused_then_watchdog(bridge_config: Any) -> None:
+def test_no_rig_at_all_fails_configure_at_once_as_refused(bridge_config: Any) -> None:
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", 0))
     port = s.getsockname()[1]
     s.close()  # nobody listens there: ICMP port unreachable
-    b = _bridge(bridge_config, port, watchdog=3)
-    assert _run(b, 10)[-1] is ReturnType.DEACTIVATE
-    assert b.stats.refused >= 1 and b.stats.replies == 0
+    b = UdpBridge(bridge_config("udp", port, rig={"udp": {"probe_timeout_s": 5.0}}))
+    t0 = time.monotonic()
+    assert b.configure() is ReturnType.ERROR
+    assert time.monotonic() - t0 < 1.0  # refused, not a timeout
+    assert "Connection refused" in b.error_message and f"127.0.0.1:{port}" in b.error_message
+    assert b.lifecycle.name == "UNCONFIGURED" and b.sock is None
+
+
+def test_a_silent_rig_fails_configure_after_the_probe_timeout(
+    fake: Any, bridge_config: Any
+) -> None:
+    rig = fake(lambda c, h: [_ok(c)], probes=False)
+    b = UdpBridge(bridge_config("udp", rig.port, rig={"udp": {"probe_timeout_s": 0.35}}))
+    assert b.configure() is ReturnType.ERROR
+    assert "no answer" in b.error_message and f":{rig.port}" in b.error_message
+    assert rig.probed >= 3 and rig.history == []  # probes resent; nothing else was sent
+
+
+def test_the_probe_moves_nothing_and_comes_before_the_session(
+    fake: Any, bridge_config: Any
+) -> None:
+    rig = fake(lambda c, h: [_ok(c)])
+    b = _bridge(bridge_config, rig.port)
+    assert rig.probed >= 1 and b.probe_reply is not None and b.probe_reply.session == 0
+    _run(b, 3)
+    assert rig.history[0].flags & CommandFlags.RESET and rig.history[0].session != 0
+    b.shutdown()
 
 
 @pytest.mark.parametrize(
@@ -248,8 +281,6 @@ def test_deactivate_sends_final_hold_with_zero_current(fake: Any, bridge_config:
     b = _bridge(bridge_config, rig.port)
     _run(b, 5)
     assert b.deactivate() is ReturnType.OK
-    import time
-
     for _ in range(100):
         if rig.history[-1].flags & CommandFlags.FINAL:
             break
@@ -269,6 +300,6 @@ def test_unresolvable_host_fails_configure(bridge_config: Any) -> None:
 
 def test_reply_decodes_what_the_bridge_expects() -> None:
     # the helper above writes real protocol replies
-    c = UdpCommand(1, 2, 3, 4, 1e-3, 0.5, 1)
+    c = UdpCommand(1, 2, 3, 1e-3, 0.5, 1)
     r = decode_reply(_ok(c))
     assert isinstance(r, UdpReply) and r.sequence == 2 and r.force == 100.0
