@@ -80,6 +80,14 @@ class Reason(IntEnum):
     """The hardware rig did not answer for the configured number of consecutive steps."""
     RIG_REPLY_REJECTED = 43
     """Replies from the hardware rig were discarded (malformed, late, duplicate; informational)."""
+    RIG_LINK_LOST = 44
+    """The link to the hardware rig closed or failed mid-run (the server closed the connection)."""
+    RIG_UNREACHABLE = 45
+    """The hardware rig did not answer the link check before the run (refused, or silent)."""
+    SAFE_STOP_UNCONFIRMED = 46
+    """After the safe-stop ramp the rig's measurements did not show neutral with zero current."""
+    SAFE_STOP_CONFIRMED = 47
+    """The rig's measurements showed neutral with zero current after the safe-stop ramp."""
     MALFORMED_INPUT = 50
     """Inputs were rejected by a decoder (informational; the run goes on)."""
     RECORDER_ERROR = 60
@@ -108,6 +116,10 @@ REASON_TEXT: dict[Reason, str] = {
     Reason.TRANSPORT_ERROR: "transport (Zenoh) error",
     Reason.RIG_WATCHDOG: "no reply from the rig in time (watchdog)",
     Reason.RIG_REPLY_REJECTED: "rig replies discarded (malformed, late or duplicate)",
+    Reason.RIG_LINK_LOST: "the link to the rig was lost (closed or reset)",
+    Reason.RIG_UNREACHABLE: "the rig did not answer the link check",
+    Reason.SAFE_STOP_UNCONFIRMED: "safe stop unconfirmed by the rig's measurements",
+    Reason.SAFE_STOP_CONFIRMED: "safe stop confirmed by the rig's measurements",
     Reason.MALFORMED_INPUT: "malformed input rejected",
     Reason.RECORDER_ERROR: "recorder error",
     Reason.INTERNAL_ERROR: "internal error",

@@ -425,7 +425,7 @@ class _ChainLoop:
     def safe_stop(self, k: int) -> None:
         """Keep stepping the tripped backend (ramp to neutral, zero current) until it is done."""
         backend, cmd = self.backend, self.cmd
-        limit = 10 * max(1, round(backend.ramp_s / self.dt)) + 10
+        limit = 10 * max(1, round(backend.ramp_s / self.dt)) + backend.confirm_steps + 10
         while not backend.safe_stop_done and self.stop_steps < limit:
             if self.pacer is not None:
                 self.pacer.wait()

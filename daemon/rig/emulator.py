@@ -7,14 +7,28 @@ as an input instead of a law — behind the
 rths UDP protocol or an OpenFresco GenericTCP server. Commands step the physics: one step per
 step index (a gap in the indices, from lost commands, is filled by holding the last command, so
 emulated time follows the bridge's). Replies can be delayed (``latency + U(0, jitter)``) and
-dropped (probability ``loss``, drawn from ``seed``).
+lost (probability ``loss``, drawn from ``seed``; over TCP a lost answer comes 0.2 s late, as a
+retransmission does, and a stream never reorders).
+
+The GenericTCP server reads the channel map of its configuration (``rig.openfresco.control`` /
+``.daq``: where u_c, the current and the time sit) and refuses a client whose sizes differ from
+it, as a server with a fixed layout does; ``daq_vectors`` are the daq vectors it fills (a
+LabVIEW or xPC server with only disp and force refuses a client asking for more), and
+``daq_time`` what it writes in the daq time: the control time it received (``echo``), its own
+clock since the session began (``clock``), or 0. ``openfresco_transport = "udp"`` serves
+``ECGenericTCP -udp`` (OpenSees UDP_Socket: a one-byte hello answered, then one datagram per
+record).
 
 Safety as a rig must have it:
 
-- watchdog: no command for ``watchdog_s`` while a session is armed → the rig holds its position
-  (the actuator is commanded to where it is) and the coil current goes to zero; it keeps doing
-  so, stepping in real time until at rest. UDP: every later reply has TRIPPED and commands are
-  ignored until one carries RESET. GenericTCP, which has no status word, closes the connection;
+- watchdog, armed by the first command of a session (UDP: the one with RESET; GenericTCP: the
+  first setTrialResponse), not by a connection: a client may pause as long as it likes between
+  its sizes and its first command (OpenFresco's setup waits for the operator there). No command
+  for ``watchdog_s`` while armed → the rig holds its position (the actuator is commanded to where
+  it is) and the coil current goes to zero; it keeps doing so, stepping in real time until at
+  rest. UDP: every later reply has TRIPPED and commands are ignored until one carries RESET.
+  GenericTCP, which has no status word, closes the connection (over UDP: forgets the client);
+- a PROBE (rths UDP protocol) is answered with the present measurement and changes nothing;
 - a command with SAFE_STOP or FINAL runs with zero current whatever it asks; after FINAL the rig
   holds (SAFE_STATE) and its watchdog is off; a client that disconnects leaves it the same way;
 - a command out of the rig's own range (a current outside [0, I_max]) is refused (CMD_REJECTED)
@@ -41,9 +55,14 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
+from messages import openfresco, rig_udp
 from messages.openfresco import (
+    RESP_NAMES,
     SIZES_COUNT,
+    UDP_HELLO,
+    UDP_HELLO_REPLY,
     Action,
+    ChannelMap,
     DaqLayout,
     SizesRejection,
     decode_sizes,
@@ -60,13 +79,18 @@ from substructures.rig.simulated import SimulatedRig
 if TYPE_CHECKING:
     from daemon.config.root import RthsConfig
 
-__all__ = ["EmulatorStats", "RigEmulator", "RigPhysics"]
+__all__ = ["DEFAULT_PORTS", "EmulatorStats", "RigEmulator", "RigPhysics"]
 
 log = logging.getLogger("rths.rig_emulator")
 
 Protocol = Literal["udp", "openfresco"]
+DaqTime = Literal["echo", "clock", "zero"]
+DEFAULT_PORTS: dict[str, int] = {"udp": rig_udp.DEFAULT_PORT, "openfresco": openfresco.DEFAULT_PORT}
+"""The port each protocol listens on by default: the backends' defaults."""
 _MAX_CATCH_UP = 1000
 """Most steps one command may advance the physics by (a larger gap is a new start)."""
+_TCP_RETRANSMIT_S = 0.2
+"""A "lost" GenericTCP answer over TCP arrives this much later (Linux's minimum RTO)."""
 
 
 class RigPhysics:
@@ -134,6 +158,7 @@ class EmulatorStats:
     lost_out: int = 0
     refused: int = 0
     trips: int = 0
+    probes: int = 0
     last_reason: str = ""
     by_action: dict[int, int] = field(default_factory=dict)
 
@@ -148,6 +173,7 @@ class EmulatorStats:
             "lost_out": self.lost_out,
             "refused": self.refused,
             "trips": self.trips,
+            "probes": self.probes,
         }
 
 
@@ -157,20 +183,31 @@ class RigEmulator:
     Parameters
     ----------
     cfg
-        Plant, damper and step (``controller.actuator``, ``damper``, ``simulation.dt``).
+        Plant, damper and step (``controller.actuator``, ``damper``, ``simulation.dt``); the
+        GenericTCP channel map (``rig.openfresco.control`` / ``.daq``).
     protocol
         ``"udp"`` (rths rig protocol) or ``"openfresco"`` (GenericTCP server).
     host, port
-        Where to listen; port 0 picks a free one (see :attr:`address`).
+        Where to listen; port None: the protocol's default (:data:`DEFAULT_PORTS`); 0 picks a
+        free one (see :attr:`address`).
     latency_s, jitter_s
         Added delay of every reply: ``latency_s + U(0, jitter_s)`` (s).
     loss
-        Probability of dropping a datagram (UDP: each command and each reply independently;
-        GenericTCP: each daq answer) (-).
+        Probability of losing a datagram (UDP: each command and each reply independently;
+        GenericTCP over UDP: each answer). Over TCP nothing is lost: a "lost" answer comes
+        0.2 s late (a retransmission), holding back the ones behind it (-).
     seed
         Seed of the jitter and loss draws.
     watchdog_s
-        Hold and zero the current after this long without a command (s).
+        Hold and zero the current after this long without a command, once armed (s).
+    openfresco_transport
+        GenericTCP over ``"tcp"`` or ``"udp"`` (ECGenericTCP ``-udp``).
+    daq_time
+        What the GenericTCP server writes in the daq time: ``"echo"`` the control time it
+        received, ``"clock"`` its own clock since the session began (s), ``"zero"``.
+    daq_vectors
+        The daq vectors the GenericTCP server fills (names of
+        :data:`~messages.openfresco.RESP_NAMES`); a client asking for another is refused.
     """
 
     def __init__(
@@ -178,18 +215,26 @@ class RigEmulator:
         cfg: RthsConfig,
         protocol: Protocol = "udp",
         host: str = "127.0.0.1",
-        port: int = 0,
+        port: int | None = None,
         *,
         latency_s: float = 0.0,
         jitter_s: float = 0.0,
         loss: float = 0.0,
         seed: int = 0,
         watchdog_s: float = 0.05,
+        openfresco_transport: Literal["tcp", "udp"] = "tcp",
+        daq_time: DaqTime = "echo",
+        daq_vectors: tuple[str, ...] = RESP_NAMES,
     ) -> None:
         if protocol not in ("udp", "openfresco"):
             raise ValueError(f"protocol must be 'udp' or 'openfresco', got {protocol!r}")
         if not (latency_s >= 0 and jitter_s >= 0 and 0 <= loss < 1 and watchdog_s > 0):
             raise ValueError("latency, jitter ≥ 0, 0 ≤ loss < 1 and watchdog > 0 required")
+        if openfresco_transport not in ("tcp", "udp") or daq_time not in ("echo", "clock", "zero"):
+            raise ValueError("openfresco_transport tcp|udp, daq_time echo|clock|zero")
+        unknown = set(daq_vectors) - set(RESP_NAMES)
+        if unknown:
+            raise ValueError(f"unknown daq vectors {sorted(unknown)}; known: {RESP_NAMES}")
         self.cfg = cfg
         self.protocol = protocol
         self.physics = RigPhysics(cfg)
@@ -198,15 +243,24 @@ class RigEmulator:
         self.jitter_s = float(jitter_s)
         self.loss = float(loss)
         self.watchdog_s = float(watchdog_s)
+        self.of_udp = protocol == "openfresco" and openfresco_transport == "udp"
+        self.daq_time = daq_time
+        self.daq_vectors = tuple(daq_vectors)
+        self.map: ChannelMap = cfg.rig.openfresco.channel_map()
         self._rng = random.Random(seed)
         self.stats = EmulatorStats()
-        self._host, self._port = host, int(port)
+        self._host = host
+        self._port = DEFAULT_PORTS[protocol] if port is None else int(port)
         self.sock: socket.socket | None = None
         self.client: socket.socket | None = None
+        """GenericTCP over TCP: the connected client."""
+        self.peer: object = None
+        """GenericTCP over UDP: the client's address after its hello."""
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._pending: list[tuple[float, int, bytes, object]] = []
         self._seq = 0
+        self._last_due = 0.0
         # session state
         self.session: int | None = None
         self.armed = False
@@ -216,6 +270,7 @@ class RigEmulator:
         self.last_cmd_t = 0.0
         self._idle_next = 0.0
         self._held_u = 0.0
+        self._session_t0 = 0.0
         # GenericTCP client state
         self._layout: DaqLayout | None = None
         self._rbuf = bytearray()
@@ -223,9 +278,14 @@ class RigEmulator:
 
     # -- set-up --------------------------------------------------------------------------------
 
+    @property
+    def transport(self) -> str:
+        """``udp`` or ``tcp``: what the socket is."""
+        return "udp" if self.protocol == "udp" or self.of_udp else "tcp"
+
     def open(self) -> tuple[str, int]:
         """Bind (and listen) on the configured address; returns the bound (host, port)."""
-        if self.protocol == "udp":
+        if self.transport == "udp":
             sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             sock.bind((self._host, self._port))
         else:
@@ -308,6 +368,8 @@ class RigEmulator:
             for s in ready:
                 if s is self.sock and self.protocol == "udp":
                     self._on_udp()
+                elif s is self.sock and self.of_udp:
+                    self._on_of_udp()
                 elif s is self.sock:
                     self._on_accept()
                 else:
@@ -336,7 +398,7 @@ class RigEmulator:
         self.stats.last_reason = why
         self._hold()
         log.warning("rig emulator: %s: holding x = %.6g m, current 0", why, self._held_u)
-        if self.protocol == "openfresco" and self.client is not None:
+        if self.protocol == "openfresco":
             self._drop_client()
 
     def _hold(self) -> None:
@@ -344,15 +406,22 @@ class RigEmulator:
         self._idle_next = time.monotonic() + self.dt
 
     def _schedule(self, data: bytes, addr: object) -> None:
+        stream = self.transport == "tcp"
+        delay = self.latency_s + (self._rng.random() * self.jitter_s if self.jitter_s else 0.0)
         if self.loss and self._rng.random() < self.loss:
             self.stats.lost_out += 1
-            return
-        delay = self.latency_s + (self._rng.random() * self.jitter_s if self.jitter_s else 0.0)
-        if delay <= 0.0:
+            if not stream:
+                return
+            delay += _TCP_RETRANSMIT_S  # TCP loses nothing: the segment comes again, late
+        due = time.monotonic() + delay
+        if stream:  # a stream keeps its order: nothing overtakes a delayed answer
+            due = max(due, self._last_due)
+            self._last_due = due
+        if delay <= 0.0 and not (stream and self._pending):
             self._send_now(data, addr)
             return
         self._seq += 1
-        heapq.heappush(self._pending, (time.monotonic() + delay, self._seq, data, addr))
+        heapq.heappush(self._pending, (due, self._seq, data, addr))
 
     def _flush_due(self, now: float) -> None:
         pend = self._pending
@@ -362,9 +431,10 @@ class RigEmulator:
 
     def _send_now(self, data: bytes, addr: object) -> None:
         try:
-            if self.protocol == "udp":
-                if self.sock is not None:
-                    self.sock.sendto(data, addr)  # type: ignore[arg-type]
+            if self.transport == "udp":
+                if self.sock is None or (self.of_udp and addr != self.peer):
+                    return
+                self.sock.sendto(data, addr)  # type: ignore[arg-type]
             elif self.client is not None and addr is self.client:
                 self.client.sendall(data)
             else:
@@ -388,14 +458,22 @@ class RigEmulator:
         self.last_step = step
         self.stats.applied_steps += n
 
-    def _new_session(self) -> None:
+    def _new_session(self, *, arm: bool) -> None:
+        """A new test on a rig at rest in neutral; the watchdog armed now or at the first
+        command (``arm`` False)."""
         self.physics.reset()
         self.stats.sessions += 1
         self.tripped = False
         self.safe_state = False
-        self.armed = True
+        self.armed = arm
         self.last_step = None
         self._held_u = 0.0
+        self.last_cmd_t = time.monotonic()
+        self._session_t0 = self.last_cmd_t
+
+    def _arm(self) -> None:
+        """A command arrived: (re)start the watchdog's clock."""
+        self.armed = True
         self.last_cmd_t = time.monotonic()
 
     # -- UDP -----------------------------------------------------------------------------------
@@ -422,19 +500,32 @@ class RigEmulator:
         if self.loss and self._rng.random() < self.loss:
             self.stats.lost_in += 1
             return
-        self.stats.commands += 1
         ph = self.physics
+        if cmd.flags & CommandFlags.PROBE:
+            # a link check: the present state, nothing changed
+            status = ReplyStatus.OK
+            if self.tripped:
+                status |= ReplyStatus.TRIPPED | ReplyStatus.SAFE_STATE
+            elif self.safe_state or not self.armed:
+                status |= ReplyStatus.SAFE_STATE
+            self.stats.probes += 1
+            reply = encode_reply(
+                cmd.session, cmd.sequence, cmd.step, ph.x_m, ph.v_m, ph.force, ph.current, status
+            )
+            self._schedule(reply, addr)
+            return
+        self.stats.commands += 1
         status = ReplyStatus.OK
         if cmd.flags & CommandFlags.RESET:
             self.session = cmd.session
-            self._new_session()
+            self._new_session(arm=True)
         if cmd.session != self.session or self.tripped:
             # not armed for this sender: hold, and say so
             status = ReplyStatus.TRIPPED | ReplyStatus.SAFE_STATE
         elif self.safe_state:
             status = ReplyStatus.SAFE_STATE
         else:
-            self.last_cmd_t = time.monotonic()
+            self._arm()
             stop = bool(cmd.flags & (CommandFlags.SAFE_STOP | CommandFlags.FINAL))
             current = 0.0 if stop else cmd.current
             if not 0.0 <= current <= ph.current_max:
@@ -450,15 +541,7 @@ class RigEmulator:
             if stop:
                 status |= ReplyStatus.SAFE_STATE
         reply = encode_reply(
-            cmd.session,
-            cmd.sequence,
-            cmd.step,
-            cmd.send_ns,
-            ph.x_m,
-            ph.v_m,
-            ph.force,
-            ph.current,
-            status,
+            cmd.session, cmd.sequence, cmd.step, ph.x_m, ph.v_m, ph.force, ph.current, status
         )
         self._schedule(reply, addr)
 
@@ -474,37 +557,81 @@ class RigEmulator:
         if self.client is not None:  # one client at a time
             conn.close()
             return
-        try:
-            conn.settimeout(5.0)
-            head = b""
-            while len(head) < 4 * SIZES_COUNT:
-                part = conn.recv(4 * SIZES_COUNT - len(head))
-                if not part:
-                    raise ConnectionError("closed before the sizes")
-                head += part
-        except OSError as exc:
-            log.warning("rig emulator: GenericTCP client %s: %s", peer, exc)
-            conn.close()
-            return
-        lay = decode_sizes(head)
-        if isinstance(lay, SizesRejection):
-            log.warning("rig emulator: GenericTCP client %s: bad sizes: %s", peer, lay.detail)
-            self.stats.rejected += 1
-            conn.close()
-            return
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         conn.setblocking(False)
         self.client = conn
-        self._layout = lay
+        self._layout = None  # the sizes come first
         self._rbuf.clear()
-        self._new_session()
-        log.info("rig emulator: GenericTCP client %s, sizes %s", peer, lay)
+        self._new_session(arm=False)
+        log.info("rig emulator: GenericTCP client %s", peer)
+
+    def _on_of_udp(self) -> None:
+        sock = self.sock
+        assert sock is not None
+        while True:
+            try:
+                data, addr = sock.recvfrom(65536)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                self.stats.refused += 1
+                return
+            if data == UDP_HELLO:  # OpenSees UDP_Socket::setUpConnection: a new client
+                self.peer = addr
+                self._layout = None
+                self._new_session(arm=False)
+                try:
+                    sock.sendto(UDP_HELLO_REPLY, addr)
+                except OSError:
+                    self.stats.refused += 1
+                log.info("rig emulator: GenericTCP/udp client %s", addr)
+                continue
+            if addr != self.peer:
+                self.stats.rejected += 1
+                continue
+            if self._layout is None:
+                self._sizes(data)
+                continue
+            if len(data) != 8 * self._layout.data_size:
+                self.stats.rejected += 1
+                self.stats.last_reason = f"datagram of {len(data)} bytes"
+                continue
+            self._tcp_record(np.frombuffer(data, dtype=np.float64), self._layout)
+
+    def _sizes(self, head: bytes) -> bool:
+        """Check a client's sizes against the server's layout; refuse (drop) it if they differ."""
+        lay = decode_sizes(head)
+        why = None
+        if isinstance(lay, SizesRejection):
+            why = f"bad sizes: {lay.detail}"
+        else:
+            m = self.map
+            missing = [RESP_NAMES[i] for i, n in enumerate(lay.daq_sizes) if n]
+            missing = [v for v in missing if v not in self.daq_vectors]
+            if lay.ctrl_sizes != m.ctrl_sizes or lay.daq_sizes != m.daq_sizes:
+                why = (
+                    f"sizes control {lay.ctrl_sizes}, daq {lay.daq_sizes}; this server's layout "
+                    f"is control {m.ctrl_sizes}, daq {m.daq_sizes} ({m.describe()})"
+                )
+            elif missing:
+                why = f"asks for daq {', '.join(missing)}, which this server does not measure"
+        if why is not None:
+            log.warning("rig emulator: GenericTCP client refused: %s", why)
+            self.stats.rejected += 1
+            self.stats.last_reason = why
+            self._drop_client()
+            return False
+        assert isinstance(lay, DaqLayout)
+        self._layout = lay
+        log.info("rig emulator: GenericTCP sizes %s", lay)
+        return True
 
     def _drop_client(self) -> None:
         if self.client is not None:
             with contextlib.suppress(OSError):
                 self.client.close()
         self.client = None
+        self.peer = None
         self._layout = None
         self.armed = False
         if not self.tripped:
@@ -525,6 +652,14 @@ class RigEmulator:
             self._drop_client()  # the client went away: hold with zero current
             return
         self._rbuf += data
+        if self._layout is None:
+            head = 4 * SIZES_COUNT
+            if len(self._rbuf) < head:
+                return
+            ok = self._sizes(bytes(self._rbuf[:head]))
+            del self._rbuf[:head]
+            if not ok:
+                return
         lay = self._layout
         assert lay is not None
         need = 8 * lay.data_size
@@ -533,25 +668,29 @@ class RigEmulator:
             del self._rbuf[:need]
             self._tcp_record(rec, lay)
 
+    def _peer(self) -> object:
+        return self.peer if self.of_udp else self.client
+
     def _tcp_record(self, rec: np.ndarray, lay: DaqLayout) -> None:
         a = rec[0]
         action = int(a) if math.isfinite(a) else -1
         self.stats.by_action[action] = self.stats.by_action.get(action, 0) + 1
         ph = self.physics
-        cs, co = lay.ctrl_sizes, lay.ctrl_offsets
+        m = self.map
         if action == Action.SET_TRIAL_RESPONSE:
             self.stats.commands += 1
-            if not self.armed:
+            if self.tripped or self.safe_state:
                 return
-            self.last_cmd_t = time.monotonic()
-            u = float(rec[co[0]]) if cs[0] else ph.u
-            current = float(rec[co[3]]) if cs[3] else 0.0
-            if cs[4]:
-                t = float(rec[co[4]])
+            self._arm()
+            o_u, o_i, o_t = m.ctrl_offset("u_c"), m.ctrl_offset("current"), m.ctrl_offset("time")
+            u = float(rec[o_u]) if o_u is not None else ph.u
+            current = float(rec[o_i]) if o_i is not None else 0.0
+            if o_t is not None:
+                t = float(rec[o_t])
                 step = round(t / self.dt) if math.isfinite(t) else (self.last_step or 0) + 1
                 self._last_t = t
             else:
-                step = (self.last_step or -1) + 1
+                step = (self.last_step if self.last_step is not None else -1) + 1
                 self._last_t = step * self.dt
             if not (math.isfinite(u) and math.isfinite(current)) or not (
                 0.0 <= current <= ph.current_max
@@ -562,11 +701,18 @@ class RigEmulator:
             self._advance(step, u, current)
         elif action == Action.GET_DAQ_RESPONSE:
             out = np.zeros(lay.data_size, dtype=np.float64)
-            ds, do = lay.daq_sizes, lay.daq_offsets
-            for i, v in ((0, ph.x_m), (1, ph.v_m), (2, 0.0), (3, ph.force), (4, self._last_t)):
-                if ds[i]:
-                    out[do[i]] = v
-            self._schedule(out.tobytes(), self.client)
+            t = {
+                "echo": self._last_t,
+                "clock": time.monotonic() - self._session_t0,
+                "zero": 0.0,
+            }[self.daq_time]
+            values = {"x_m": ph.x_m, "v_m": ph.v_m, "force": ph.force, "current": ph.current}
+            values["time"] = t
+            for q, v in values.items():
+                c = m.daq[q]
+                if c is not None and RESP_NAMES[c.resp] in self.daq_vectors:
+                    out[lay.daq_offsets[c.resp] + c.index] = v
+            self._schedule(out.tobytes(), self._peer())
         elif action in (
             Action.GET_FORCE,
             Action.GET_DISP,
@@ -580,7 +726,7 @@ class RigEmulator:
                 Action.GET_VEL: ph.v_m,
                 Action.GET_TANGENT_STIFF: ph.tangent_stiffness(),
             }[Action(action)]
-            self._schedule(out.tobytes(), self.client)
+            self._schedule(out.tobytes(), self._peer())
         elif action == Action.DIE:
             log.info("rig emulator: GenericTCP client said DIE")
             self._drop_client()

@@ -25,6 +25,13 @@ Per step, results are three-valued (:class:`ReturnType`), never exceptions:
 - ``ERROR``: the backend itself failed (a local socket error); call
   :meth:`RigBackend.handle_error`.
 
+A safe stop is over when the rig's own measurements confirm it — after the ramp, a fresh reply
+with |x_m| ≤ ``rig.interlock.neutral_tolerance_m`` and a reported current ≤
+``rig.interlock.current_zero_a`` — or when ``rig.interlock.safe_stop_confirm_s`` has passed
+without one: then it is a FAULT event ``SAFE_STOP_UNCONFIRMED`` with the last measured state
+(:attr:`RigBackend.safe_stop_confirmed` says which). The base class decides, from
+:attr:`RigBackend.state`, for every backend alike.
+
 Interlocks (:class:`~daemon.rig.settings.InterlockLimits`) are enforced here, for every backend,
 before anything is sent: a command beyond a limit is never sent, neither clipped; it trips a safe
 stop. Every trip and every discarded reply is a :class:`RigEvent`, collected with
@@ -189,6 +196,8 @@ class RigBackend(ABC):
         self.dt = float(cfg.simulation.dt)
         self.limits: InterlockLimits = cfg.rig.interlock
         self.ramp_s = float(cfg.loop.safe_stop_ramp_s)
+        self.confirm_steps = max(1, round(self.limits.safe_stop_confirm_s / self.dt))
+        """Steps after the ramp the measurements have to confirm the safe stop (-)."""
         self.lifecycle = LifecycleState.UNCONFIGURED
         self.state = RigState()
         self.stats = RigStats()
@@ -202,6 +211,11 @@ class RigBackend(ABC):
         ``causal``: :attr:`law` sets it before the step from the measurements up to k−1."""
         self.law = CurrentLaw(cfg.rig.law, cfg.damper, self.dt) if timing == "causal" else None
         self._reset_step_state()
+
+    @property
+    def endpoint(self) -> str:
+        """Where the rig is, for summaries and logs (``udp 10.0.0.5:47800``)."""
+        return "in process"
 
     # -- lifecycle -----------------------------------------------------------------------------
 
@@ -328,6 +342,10 @@ class RigBackend(ABC):
         self._u_last = 0.0
         self._sent_ns = 0
         self._reject_last_ns.clear()
+        self._after_ramp = 0
+        self._confirmed: bool | None = None
+        self._stop_detail = ""
+        self._last_fresh_step = -1
 
     @property
     def stopping(self) -> bool:
@@ -341,8 +359,59 @@ class RigBackend(ABC):
 
     @property
     def safe_stop_done(self) -> bool:
-        """The safe-stop ramp has reached neutral."""
-        return self._stopping and self._ramp_i >= self._ramp_n
+        """The safe stop is over: confirmed by the measurements, or given up as unconfirmed
+        (:attr:`safe_stop_confirmed` says which)."""
+        return self._stopping and self._confirmed is not None
+
+    @property
+    def safe_stop_confirmed(self) -> bool | None:
+        """True: the measurements showed neutral with zero current after the ramp; False: not
+        within ``safe_stop_confirm_s`` (a FAULT event); None: no safe stop over yet."""
+        return self._confirmed
+
+    @property
+    def safe_stop_detail(self) -> str:
+        """What confirmed the safe stop, or the last measured state when it was not."""
+        return self._stop_detail
+
+    def _confirm_stop(self, got: bool) -> None:
+        """After the ramp: confirm the safe stop from this step's measurement, or give up."""
+        st = self.state
+        lim = self.limits
+        if got and abs(st.x_m) <= lim.neutral_tolerance_m and abs(st.current) <= lim.current_zero_a:
+            self._confirmed = True
+            self._stop_detail = (
+                f"safe stop confirmed at step {st.step}: x_m = {st.x_m * 1e3:.3f} mm, "
+                f"current {st.current:.3g} A"
+            )
+            self._events.append(
+                RigEvent(
+                    st.step, Severity.INFO, Reason.SAFE_STOP_CONFIRMED, st.x_m, self._stop_detail
+                )
+            )
+            return
+        self._after_ramp += 1
+        if self._after_ramp < self.confirm_steps:
+            return
+        self._confirmed = False
+        if self._last_fresh_step < 0:
+            last = "no reply from the rig at all"
+        else:
+            ago = st.step - self._last_fresh_step
+            last = (
+                f"last measured at step {self._last_fresh_step} ({ago} step(s) before): "
+                f"x_m = {st.x_m * 1e3:.3f} mm, current {st.current:.3g} A"
+            )
+        self._stop_detail = (
+            f"safe stop unconfirmed: {lim.safe_stop_confirm_s:g} s after the ramp the rig's "
+            f"measurements do not show neutral (|x_m| ≤ {lim.neutral_tolerance_m * 1e3:g} mm) "
+            f"with zero current (≤ {lim.current_zero_a:g} A); {last}"
+        )
+        self._events.append(
+            RigEvent(
+                st.step, Severity.FAULT, Reason.SAFE_STOP_UNCONFIRMED, st.x_m, self._stop_detail
+            )
+        )
 
     def start_safe_stop(self, ramp_s: float | None = None) -> None:
         """Ramp the actuator from its last command to neutral over ``ramp_s`` (s), current 0.
@@ -364,7 +433,8 @@ class RigBackend(ABC):
 
     def _trip(self, step: int, reason: Reason, value: float, message: str) -> None:
         """Record an interlock/watchdog/fault event and start the safe stop (first trip only)."""
-        severity = Severity.FAULT if reason is Reason.HARDWARE_ERROR else Severity.INTERLOCK
+        fault = reason in (Reason.HARDWARE_ERROR, Reason.RIG_LINK_LOST)
+        severity = Severity.FAULT if fault else Severity.INTERLOCK
         self._events.append(RigEvent(step, severity, reason, float(value), message))
         self.stats.trips += 1
         if not self._tripped:
@@ -508,6 +578,7 @@ class RigBackend(ABC):
         flags = RigFlags.HARDWARE if self.HARDWARE else 0
         if got:
             st.fresh = True
+            self._last_fresh_step = st.step
             rtt = time.monotonic_ns() - self._sent_ns
             st.rtt_ns = rtt
             stats.replies += 1
@@ -537,6 +608,8 @@ class RigBackend(ABC):
                 )
         if self._stopping:
             flags |= RigFlags.SAFE_STOP
+            if self._confirmed is None and self._ramp_i >= self._ramp_n:
+                self._confirm_stop(bool(got))
         if self._tripped:
             flags |= RigFlags.INTERLOCK
         st.flags = flags | self._extra_flags()

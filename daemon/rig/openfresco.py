@@ -1,15 +1,28 @@
 """The ``openfresco`` rig backend: OpenFresco's GenericTCP protocol, rths as the client.
 
-rths takes the place of OpenFresco's ``ECGenericTCP`` experimental control (layout and checks in
-:mod:`messages.openfresco`), so a controller that already serves OpenFresco can be driven by
-rths: on configure it connects and sends the 11 sizes; per step it sends one
-``setTrialResponse`` record (u_c, the damper current, t_k) and one ``getDaqResponse`` record,
-and reads one answer record (x_m, v_m, F, the t_k it answers); on cleanup it sends ``DIE``.
+rths takes the place of OpenFresco's ``ECGenericTCP`` experimental control (layout, sources and
+the channel map in :mod:`messages.openfresco`), so a controller that already serves OpenFresco
+can be driven by rths, over TCP or over UDP (``ECGenericTCP -udp``, ``rig.openfresco.transport``):
 
-The stream is ordered, so an answer that misses its step's timeout arrives at a later step: its
-time echo is older than the request's and it is discarded (counted LATE). A NaN or infinite
-value discards the record (NON_FINITE). A closed connection is a hardware fault: the bridge
-trips at once (the rig can no longer be commanded, so nothing is left to ramp).
+- configure: connect (UDP: the one-byte hello and its answer), send the 11 sizes of
+  ``rig.openfresco.control`` / ``.daq``, then one ``getDaqResponse`` and wait for its answer —
+  the link is proven before anything moves, or configure fails naming the endpoint and why;
+- per step: one ``setTrialResponse`` record (u_c, the coil current, t_k where the map puts
+  them), the same record as ``getDaqResponse``, and one answer (x_m, v_m, F, and the current and
+  time where mapped); when the server gives no velocity, v_m is the second-order backward
+  difference of x_m, (3·x(k) − 4·x(k−1) + x(k−2))/(2·dt) (first order across a missed step);
+- deactivate: one ``setTrialResponse`` holding the last position with zero current; cleanup:
+  ``DIE``.
+
+Answers are matched by order, as ECGenericTCP does: one answer per getDaqResponse. Over TCP the
+bridge counts the requests not answered yet, so an answer that missed its step's timeout is
+recognised when it arrives and discarded (counted LATE); over UDP, datagrams still queued when
+the next step's request goes out are discarded the same way. The daq time is compared with t_k
+only with ``rig.openfresco.check_time`` (servers that echo the control time; one that sends its
+own clock or 0 is served with the check off, the default): an answer off by more than dt/2 is
+discarded (counted TIME_MISMATCH). A NaN or infinite value discards the
+answer (NON_FINITE). A connection closed by the server trips at once (RIG_LINK_LOST): the rig
+can no longer be commanded.
 """
 
 from __future__ import annotations
@@ -24,7 +37,7 @@ import numpy as np
 from daemon.lifecycle import ReturnType
 from daemon.rig.interface import RigBackend
 from messages.codes import Reason
-from messages.openfresco import CTRL_SIZES, DAQ_SIZES, Action, encode_sizes, layout
+from messages.openfresco import UDP_HELLO, Action, encode_sizes
 from messages.rig_udp import UdpRejectReason
 
 if TYPE_CHECKING:
@@ -32,209 +45,372 @@ if TYPE_CHECKING:
 
 __all__ = ["OpenFrescoBridge"]
 
-# where rths's channels sit (CTRL_SIZES = disp 1, force 1, time 1; DAQ_SIZES = disp, vel,
-# force, time 1 each)
-_LAYOUT = layout(CTRL_SIZES, DAQ_SIZES, 256)
-_C_DISP, _C_FORCE, _C_TIME = (
-    _LAYOUT.ctrl_offsets[0],
-    _LAYOUT.ctrl_offsets[3],
-    _LAYOUT.ctrl_offsets[4],
-)
-_D_DISP, _D_VEL, _D_FORCE, _D_TIME = (
-    _LAYOUT.daq_offsets[0],
-    _LAYOUT.daq_offsets[1],
-    _LAYOUT.daq_offsets[3],
-    _LAYOUT.daq_offsets[4],
-)
+
+class _LinkError(Exception):
+    """The server cannot be reached or does not answer (configure)."""
 
 
 class OpenFrescoBridge(RigBackend):
-    """The rig behind an OpenFresco GenericTCP server."""
+    """The rig behind an OpenFresco GenericTCP server (TCP or UDP)."""
 
     NAME: ClassVar[str] = "openfresco"
     HARDWARE: ClassVar[bool] = True
 
     def __init__(self, cfg: RthsConfig) -> None:
         super().__init__(cfg)
-        self.settings = cfg.rig.openfresco
-        n = self.settings.data_size
+        s = cfg.rig.openfresco
+        self.settings = s
+        self.map = s.channel_map()
+        n = s.data_size
         self.data_size = n
         self.record_bytes = 8 * n
-        self.timeout_s = self.settings.reply_timeout_ms * 1e-3
+        self.udp = s.transport == "udp"
+        self.timeout_s = s.reply_timeout_ms * 1e-3
         self.sock: socket.socket | None = None
-        self._out = np.zeros(2 * n, dtype=np.float64)  # setTrialResponse + getDaqResponse
-        self._out[n] = float(Action.GET_DAQ_RESPONSE)
+        m = self.map
+        self._c_u, self._c_i, self._c_t = (m.ctrl_offset(q) for q in ("u_c", "current", "time"))
+        self._d_x, self._d_v, self._d_f, self._d_i, self._d_t = (
+            m.daq_offset(q) for q in ("x_m", "v_m", "force", "current", "time")
+        )
+        # setTrialResponse, then the same record as getDaqResponse (as ECGenericTCP's sData)
+        self._out = np.zeros(2 * n, dtype=np.float64)
         self._buf = bytearray()
+        self._pending = 0
+        """TCP: getDaqResponse requests sent whose answers have not been read (-)."""
         self._closed = False
+        self._x_hist: list[tuple[int, float]] = []
+        """The last two accepted (step, x_m), for v_m when the server sends none."""
+        self.probe_answer: np.ndarray | None = None
+        """The server's answer to configure's getDaqResponse (its daq record)."""
+
+    @property
+    def endpoint(self) -> str:
+        s = self.settings
+        return f"openfresco {s.transport} {s.host}:{s.port}"
+
+    def _where(self) -> str:
+        s = self.settings
+        return f"openfresco server {s.transport} {s.host}:{s.port}"
 
     # -- lifecycle -----------------------------------------------------------------------------
 
     def on_configure(self) -> ReturnType:
-        s = self.settings
         try:
-            sock = socket.create_connection((s.host, s.port), timeout=s.connect_timeout_s)
-        except OSError as exc:
-            self.error_message = f"openfresco server {s.host}:{s.port}: {exc}"
+            self.sock = self._connect()
+            self._closed = False
+            self._buf.clear()
+            self._pending = 0
+            self.probe_answer = self._probe()
+            self.sock.setblocking(False)
+        except _LinkError as exc:
+            self.error_message = f"{self._where()}: {exc}"
+            self._close()
             return ReturnType.ERROR
-        try:
-            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            sock.sendall(encode_sizes(CTRL_SIZES, DAQ_SIZES, self.data_size))
-            sock.setblocking(False)
         except OSError as exc:
-            sock.close()
-            self.error_message = f"openfresco server {s.host}:{s.port}: {exc}"
+            self.error_message = f"{self._where()}: {exc.strerror or exc}"
+            self._close()
             return ReturnType.ERROR
-        self.sock = sock
-        self._closed = False
-        self._buf.clear()
         return ReturnType.OK
+
+    def _connect(self) -> socket.socket:
+        s = self.settings
+        t = s.connect_timeout_s
+        sizes = encode_sizes(self.map.ctrl_sizes, self.map.daq_sizes, self.data_size)
+        if not self.udp:
+            try:
+                sock = socket.create_connection((s.host, s.port), timeout=t)
+            except ConnectionRefusedError:
+                raise _LinkError(
+                    "Connection refused (no GenericTCP server listens there)"
+                ) from None
+            except TimeoutError:
+                raise _LinkError(f"no TCP connection within {t:g} s") from None
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            sock.settimeout(t)
+            sock.sendall(sizes)
+            return sock
+        addr = socket.getaddrinfo(s.host, s.port, socket.AF_INET, socket.SOCK_DGRAM)[0][4]
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            sock.connect(addr)
+            sock.settimeout(t)
+            sock.send(UDP_HELLO)  # OpenSees UDP_Socket::setUpConnection
+            try:
+                sock.recv(16)
+            except ConnectionRefusedError:
+                raise _LinkError("Connection refused (nothing listens on this UDP port)") from None
+            except TimeoutError:
+                raise _LinkError(f"no answer to the UDP hello within {t:g} s") from None
+            sock.send(sizes)
+        except BaseException:
+            sock.close()
+            raise
+        return sock
+
+    def _probe(self) -> np.ndarray:
+        """One getDaqResponse (no motion: no trial record is sent) and its answer."""
+        sock = self.sock
+        assert sock is not None
+        rec = np.zeros(self.data_size, dtype=np.float64)
+        rec[0] = float(Action.GET_DAQ_RESPONSE)
+        sizes = (
+            f"sent control sizes {self.map.ctrl_sizes}, daq sizes {self.map.daq_sizes}, "
+            f"dataSize {self.data_size}; check rig.openfresco.control/daq against the server"
+        )
+        t = self.settings.connect_timeout_s
+        try:
+            sock.sendall(rec.tobytes()) if not self.udp else sock.send(rec.tobytes())
+            data = b""
+            while len(data) < self.record_bytes:
+                part = sock.recv(self.record_bytes - len(data) if not self.udp else 65536)
+                if not part:
+                    raise _LinkError(f"the server closed the connection after the sizes ({sizes})")
+                if self.udp and len(part) != self.record_bytes:
+                    raise _LinkError(
+                        f"answer of {len(part)} bytes, a record is {self.record_bytes} ({sizes})"
+                    )
+                data += part
+        except TimeoutError:
+            raise _LinkError(f"no answer to getDaqResponse within {t:g} s ({sizes})") from None
+        except (ConnectionResetError, BrokenPipeError, ConnectionRefusedError) as exc:
+            raise _LinkError(f"{exc.strerror or exc} after the sizes ({sizes})") from None
+        return np.frombuffer(data, dtype=np.float64).copy()
 
     def on_activate(self) -> ReturnType:
         self._buf.clear()
+        self._pending = 0
+        self._x_hist.clear()
         self._drain()
         return ReturnType.OK
 
     def on_deactivate(self) -> ReturnType:
         # hold where it is, with zero current (a trial record, no answer awaited)
         if not self._closed:
-            self._send_records(self.state.step + 1, self.state.u_sent, 0.0, with_daq=False)
+            self._fill(self.state.step + 1, self.state.u_sent, 0.0)
+            self._send_bytes(self.state.step + 1, self._view(1))
         return ReturnType.OK
 
     def on_cleanup(self) -> ReturnType:
-        sock = self.sock
-        if sock is not None:
-            if not self._closed:
-                rec = np.zeros(self.data_size, dtype=np.float64)
-                rec[0] = float(Action.DIE)
-                try:
-                    sock.setblocking(True)
-                    sock.settimeout(0.5)
-                    sock.sendall(rec.tobytes())
-                except OSError:
-                    pass
-            sock.close()
-            self.sock = None
+        if self.sock is not None and not self._closed:
+            out = self._out
+            out[0] = float(Action.DIE)
+            try:
+                if self.udp:
+                    self.sock.send(self._view(1))
+                else:
+                    self.sock.setblocking(True)
+                    self.sock.settimeout(0.5)
+                    self.sock.sendall(self._view(1))
+            except OSError:
+                pass
+        self._close()
         return ReturnType.OK
+
+    def _close(self) -> None:
+        if self.sock is not None:
+            self.sock.close()
+            self.sock = None
 
     def on_error(self) -> ReturnType:
         return self.on_cleanup()
 
     # -- per step ------------------------------------------------------------------------------
 
-    def _drain(self) -> None:
+    def _view(self, records: int) -> memoryview:
+        return memoryview(self._out.data).cast("B")[: records * self.record_bytes]
+
+    def _fill(self, step: int, u: float, current: float) -> None:
+        n = self.data_size
+        out = self._out
+        out[0] = float(Action.SET_TRIAL_RESPONSE)
+        out[self._c_u] = u  # type: ignore[index]
+        if self._c_i is not None:
+            out[self._c_i] = current
+        if self._c_t is not None:
+            out[self._c_t] = step * self.dt
+        out[n:] = out[:n]
+        out[n] = float(Action.GET_DAQ_RESPONSE)
+
+    def _drain(self, count: bool = False) -> None:
+        """Discard whatever is queued; ``count``: as LATE answers (UDP, before a request)."""
         sock = self.sock
         if sock is None:
             return
         while True:
             try:
                 data = sock.recv(65536)
-            except (BlockingIOError, OSError):
+            except (BlockingIOError, ConnectionRefusedError):
+                return
+            except OSError:
                 return
             if not data:
-                self._closed = True
+                if not self.udp:
+                    self._closed = True
                 return
+            if count:
+                self._reject(
+                    self.state.step, UdpRejectReason.LATE.name, "an answer after its timeout"
+                )
 
-    def _send_records(self, step: int, u: float, current: float, with_daq: bool) -> bool:
+    def _send_bytes(self, step: int, data: memoryview) -> bool:
         sock = self.sock
         if sock is None:
             self.error_message = "openfresco bridge not configured"
             return False
-        out = self._out
-        out[0] = float(Action.SET_TRIAL_RESPONSE)
-        out[_C_DISP] = u
-        out[_C_FORCE] = current
-        out[_C_TIME] = step * self.dt
-        view = memoryview(out.data).cast("B")
-        data = view if with_daq else view[: self.record_bytes]
         try:
+            if self.udp:
+                n = self.record_bytes
+                for i in range(0, len(data), n):
+                    try:
+                        sock.send(data[i : i + n])
+                    except (BlockingIOError, ConnectionRefusedError):
+                        self.stats.refused += 1  # lost: the answer will be missing
+                return True
             while data:
                 try:
-                    n = sock.send(data)
+                    sent = sock.send(data)
                 except BlockingIOError:
                     select.select((), (sock.fileno(),), (), self.timeout_s)
                     continue
-                data = data[n:]
+                data = data[sent:]
         except (BrokenPipeError, ConnectionResetError) as exc:
-            self._link_lost(step, f"send: {exc}")
+            self._link_lost(step, f"send: {exc.strerror or exc}")
         except OSError as exc:
-            self.error_message = f"openfresco send: {exc}"
+            self.error_message = f"openfresco send: {exc.strerror or exc}"
             return False
         return True
 
     def _link_lost(self, step: int, why: str) -> None:
         if not self._closed:
             self._closed = True
-            self._trip(step, Reason.HARDWARE_ERROR, 0.0, f"openfresco connection lost ({why})")
+            self._trip(step, Reason.RIG_LINK_LOST, 0.0, f"{self._where()}: {why}")
 
     def _send(self, step: int, u: float, current: float, safe_stop: bool) -> bool:
         if self._closed:
             return True  # tripped already: nothing can reach the rig
-        return self._send_records(step, u, current, with_daq=True)
+        if self.udp:
+            self._drain(count=True)
+        self._fill(step, u, current)
+        if not self._send_bytes(step, self._view(2)):
+            return False
+        if not self.udp:
+            self._pending += 1
+        return True
+
+    def _accept(self, rec: np.ndarray) -> bool:
+        """Check one answer to this step's request; store it in the state if valid."""
+        st = self.state
+        x, f = float(rec[self._d_x]), float(rec[self._d_f])  # type: ignore[index]
+        v = float(rec[self._d_v]) if self._d_v is not None else 0.0
+        i = float(rec[self._d_i]) if self._d_i is not None else st.current_cmd
+        s = x + v + f + i
+        if s - s != 0.0:
+            self._reject(st.step, UdpRejectReason.NON_FINITE.name, f"daq x={x}, v={v}, F={f}")
+            return False
+        if self.settings.check_time:
+            t = float(rec[self._d_t])  # type: ignore[index]
+            t_k = st.step * self.dt
+            if not abs(t - t_k) <= 0.5 * self.dt:
+                self._reject(st.step, "TIME_MISMATCH", f"daq time {t:.6f} s, t_k {t_k:.6f} s")
+                return False
+        if self._d_v is None:
+            v = self._velocity(st.step, x)
+        st.x_m, st.v_m, st.force, st.current = x, v, f, i
+        st.status = 0
+        return True
+
+    def _velocity(self, k: int, x: float) -> float:
+        """v_m(k) from the measured x_m (m/s): second-order backward difference, first order
+        across a gap, 0 for the first measurement."""
+        h = self._x_hist
+        dt = self.dt
+        if len(h) == 2 and h[1][0] == k - 1 and h[0][0] == k - 2:
+            v = (3.0 * x - 4.0 * h[1][1] + h[0][1]) / (2.0 * dt)
+        elif h:
+            v = (x - h[-1][1]) / ((k - h[-1][0]) * dt)
+        else:
+            v = 0.0
+        h.append((k, x))
+        if len(h) > 2:
+            del h[0]
+        return v
 
     def _receive(self) -> bool | None:
         sock = self.sock
         if sock is None:
             self.error_message = "openfresco bridge not configured"
             return None
-        st = self.state
         if self._closed:
             return False
-        t_k = st.step * self.dt
-        half = 0.5 * self.dt
+        return self._receive_udp(sock) if self.udp else self._receive_tcp(sock)
+
+    def _wait(self, sock: socket.socket, deadline: float) -> bool:
+        remaining = deadline - time.monotonic()
+        if remaining <= 0.0:
+            return False
+        r, _, _ = select.select((sock.fileno(),), (), (), remaining)
+        return bool(r)
+
+    def _receive_tcp(self, sock: socket.socket) -> bool | None:
+        st = self.state
         need = self.record_bytes
         buf = self._buf
         deadline = time.monotonic() + self.timeout_s
-        fd = sock.fileno()
-        got = False
-        while not got:
-            while len(buf) >= need and not got:
+        while True:
+            while len(buf) >= need:
                 rec = np.frombuffer(bytes(buf[:need]), dtype=np.float64)
                 del buf[:need]
-                x, v, f, t = rec[_D_DISP], rec[_D_VEL], rec[_D_FORCE], rec[_D_TIME]
-                s = x + v + f + t
-                if s - s != 0.0:
-                    self._reject(
-                        st.step,
-                        UdpRejectReason.NON_FINITE.name,
-                        f"daq x={x}, v={v}, F={f}, t={t}",
-                    )
-                elif t < t_k - half:
+                if self._pending > 1:
+                    self._pending -= 1
                     self._reject(
                         st.step,
                         UdpRejectReason.LATE.name,
-                        f"answer for t = {t:.6f} s at {t_k:.6f} s",
+                        f"answer to an earlier request ({self._pending} still unanswered)",
                     )
-                elif t > t_k + half:
-                    self._reject(
-                        st.step,
-                        UdpRejectReason.UNSOLICITED.name,
-                        f"answer for t = {t:.6f} s at {t_k:.6f} s",
-                    )
-                else:
-                    st.x_m, st.v_m, st.force = float(x), float(v), float(f)
-                    st.current = st.current_cmd  # GenericTCP has no current channel back
-                    st.status = 0
-                    got = True
-            if got:
-                break
-            remaining = deadline - time.monotonic()
-            if remaining <= 0.0:
-                break
-            r, _, _ = select.select((fd,), (), (), remaining)
-            if not r:
-                break
+                    continue
+                if self._pending == 0:
+                    self._reject(st.step, UdpRejectReason.UNSOLICITED.name, "no request open")
+                    continue
+                self._pending = 0
+                return self._accept(rec)
+            if not self._wait(sock, deadline):
+                return False
             try:
                 data = sock.recv(65536)
             except BlockingIOError:
                 continue
             except (ConnectionResetError, BrokenPipeError) as exc:
-                self._link_lost(st.step, f"receive: {exc}")
-                break
+                self._link_lost(st.step, f"receive: {exc.strerror or exc}")
+                return False
             except OSError as exc:
-                self.error_message = f"openfresco receive: {exc}"
+                self.error_message = f"openfresco receive: {exc.strerror or exc}"
                 return None
             if not data:
-                self._link_lost(st.step, "closed by the server")
-                break
+                self._link_lost(st.step, "the server closed the connection")
+                return False
             buf += data
-        return got
+
+    def _receive_udp(self, sock: socket.socket) -> bool | None:
+        st = self.state
+        deadline = time.monotonic() + self.timeout_s
+        while True:
+            if not self._wait(sock, deadline):
+                return False
+            try:
+                data = sock.recv(65536)
+            except BlockingIOError:
+                continue
+            except ConnectionRefusedError:
+                self.stats.refused += 1
+                continue
+            except OSError as exc:
+                self.error_message = f"openfresco receive: {exc.strerror or exc}"
+                return None
+            if len(data) != self.record_bytes:
+                self._reject(
+                    st.step,
+                    UdpRejectReason.WRONG_SIZE.name,
+                    f"{len(data)} bytes, a record is {self.record_bytes}",
+                )
+                continue
+            return self._accept(np.frombuffer(data, dtype=np.float64))

@@ -12,9 +12,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Annotated, Literal
 
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 from pydantic_core import PydanticCustomError
 
+from messages import openfresco, rig_udp
 from substructures.params import DamperLaw, LoadCellParams, Params, SkyhookParams
 
 __all__ = [
@@ -22,6 +23,8 @@ __all__ = [
     "BACKEND_NAMES",
     "BackendInfo",
     "InterlockLimits",
+    "OpenFrescoControl",
+    "OpenFrescoDaq",
     "OpenFrescoSettings",
     "RigConfig",
     "UdpSettings",
@@ -38,6 +41,11 @@ class InterlockLimits(Params):
     reports the event with its reason and value, and ramps the actuator to neutral with zero
     current (safe stop). A measurement beyond a limit trips it the same way. The watchdog trips
     after ``watchdog_steps`` consecutive steps without a valid reply.
+
+    A safe stop is done only when the rig's own measurements confirm it: after the ramp, a
+    reply with |x_m| within ``neutral_tolerance_m`` of neutral and a reported coil current of at
+    most ``current_zero_a``, within ``safe_stop_confirm_s``; otherwise it is a fault ("safe stop
+    unconfirmed") with the last measured state.
     """
 
     stroke_max_m: float = Field(
@@ -58,6 +66,25 @@ class InterlockLimits(Params):
     watchdog_steps: int = Field(
         5, ge=1, le=10_000, description="consecutive steps without a valid reply before a trip (-)"
     )
+    neutral_tolerance_m: float = Field(
+        0.5e-3,
+        gt=0,
+        le=0.1,
+        description="safe stop confirmed once the measured |x_m| is within this of neutral (m)",
+    )
+    current_zero_a: float = Field(
+        0.02,
+        gt=0,
+        le=10.0,
+        description="... and the coil current the rig reports is at most this (A)",
+    )
+    safe_stop_confirm_s: float = Field(
+        0.5,
+        gt=0,
+        le=60.0,
+        description="after the ramp, time the measurements have to confirm the safe stop, "
+        "else a fault 'safe stop unconfirmed' (s)",
+    )
 
 
 class VirtualSettings(Params):
@@ -72,7 +99,7 @@ class UdpSettings(Params):
     """The ``udp`` bridge: the rths rig protocol over UDP (deploy/udp-protocol.md)."""
 
     host: str = Field("127.0.0.1", min_length=1, description="the rig's address (IPv4 or name)")
-    port: Port = Field(47800, description="the rig's UDP port")
+    port: Port = Field(rig_udp.DEFAULT_PORT, description="the rig's UDP port")
     bind_host: str = Field(
         "127.0.0.1", min_length=1, description="local address the bridge binds to"
     )
@@ -80,24 +107,146 @@ class UdpSettings(Params):
         0, description="local UDP port (0: any free port)"
     )
     reply_timeout_ms: float = Field(
-        1.0, gt=0, le=1000.0, description="wait for a step's reply at most this long (ms)"
+        1.5,
+        gt=0,
+        le=1000.0,
+        description="wait for a step's reply at most this long (ms): a target sampling at "
+        "1 kHz answers within one sample plus the network",
     )
+    probe_timeout_s: float = Field(
+        1.0,
+        gt=0,
+        le=60.0,
+        description="at configure, wait this long for the rig to answer a probe (s); no "
+        "answer: the run does not start (exit 3)",
+    )
+
+
+def _channel(v: str) -> str:
+    try:
+        openfresco.parse_channel(v)
+    except ValueError as exc:
+        raise PydanticCustomError("channel", "{reason}", {"reason": str(exc)}) from None
+    return v
+
+
+class OpenFrescoControl(Params):
+    """Where rths puts its commands in a GenericTCP setTrialResponse record.
+
+    Each value is a control vector (disp, vel, accel, force, time) with an optional element
+    index (``force[1]``), or ``none``; the sizes sent to the server follow from the map.
+    """
+
+    u_c: str = Field("disp", description="control channel of the actuator command u_c (m)")
+    current: str = Field(
+        "force",
+        description="control channel of the damper coil current (A; a server that reads it "
+        "as a force would act on amperes as newtons); none: not sent",
+    )
+    time: str = Field(
+        "time", description="control channel of the step time t_k (s); none: not sent"
+    )
+
+    _check = field_validator("u_c", "current", "time")(_channel)
+
+
+class OpenFrescoDaq(Params):
+    """Where rths reads its measurements in a GenericTCP getDaqResponse answer."""
+
+    x_m: str = Field("disp", description="daq channel of the measured displacement x_m (m)")
+    v_m: str = Field(
+        "vel",
+        description="daq channel of the measured velocity v_m (m/s); none: derived from x_m "
+        "(backward difference)",
+    )
+    force: str = Field("force", description="daq channel of the damper force F (N)")
+    current: str = Field(
+        "none",
+        description="daq channel of the coil current in effect (A); none: the server reports "
+        "none and the commanded current is taken",
+    )
+    time: str = Field(
+        "time",
+        description="daq channel of the server's time (s), compared with t_k only with "
+        "check_time; none: not requested",
+    )
+
+    _check = field_validator("x_m", "v_m", "force", "current", "time")(_channel)
 
 
 class OpenFrescoSettings(Params):
     """The ``openfresco`` bridge: OpenFresco's GenericTCP protocol, rths as the client."""
 
     host: str = Field("127.0.0.1", min_length=1, description="the GenericTCP server's address")
-    port: Port = Field(8090, description="the GenericTCP server's TCP port")
+    port: Port = Field(openfresco.DEFAULT_PORT, description="the GenericTCP server's port")
+    transport: Literal["tcp", "udp"] = Field(
+        "tcp", description="tcp (ECGenericTCP), or udp (ECGenericTCP -udp: OpenSees UDP_Socket)"
+    )
     data_size: int = Field(
-        256, ge=8, le=65536, description="doubles per record (OpenFresco's dataSize) (-)"
+        openfresco.DEFAULT_DATA_SIZE,
+        ge=8,
+        le=65536,
+        description="doubles per record (OpenFresco's dataSize; at most 1140 over udp) (-)",
     )
     connect_timeout_s: float = Field(
-        5.0, gt=0, le=300.0, description="wait for the TCP connection at most this long (s)"
+        5.0,
+        gt=0,
+        le=300.0,
+        description="wait this long for the connection and the server's first answer (s)",
     )
     reply_timeout_ms: float = Field(
-        1.0, gt=0, le=1000.0, description="wait for a step's daq answer at most this long (ms)"
+        1.5,
+        gt=0,
+        le=1000.0,
+        description="wait for a step's daq answer at most this long (ms); a later answer is "
+        "recognised by its order and discarded",
     )
+    check_time: bool = Field(
+        False,
+        description="also discard answers whose daq time is not t_k ± dt/2 (for servers that "
+        "echo the control time; servers sending their own clock must leave it off)",
+    )
+    control: OpenFrescoControl = OpenFrescoControl()
+    daq: OpenFrescoDaq = OpenFrescoDaq()
+
+    @model_validator(mode="after")
+    def _map_fits(self) -> OpenFrescoSettings:
+        try:
+            self.channel_map()
+        except ValueError as exc:
+            raise PydanticCustomError(
+                "cross_field",
+                "{reason}",
+                {"location": "rig.openfresco", "value": "channels", "reason": str(exc)},
+            ) from None
+        if self.check_time and (self.control.time == "none" or self.daq.time == "none"):
+            raise PydanticCustomError(
+                "cross_field",
+                "{reason}",
+                {
+                    "location": "rig.openfresco.check_time",
+                    "value": True,
+                    "reason": "needs control.time and daq.time channels to compare",
+                },
+            )
+        if self.transport == "udp" and self.data_size > openfresco.MAX_UDP_RECORD:
+            raise PydanticCustomError(
+                "cross_field",
+                "{reason}",
+                {
+                    "location": "rig.openfresco.data_size",
+                    "value": self.data_size,
+                    "reason": f"over udp a record is one datagram: at most "
+                    f"{openfresco.MAX_UDP_RECORD} doubles",
+                },
+            )
+        return self
+
+    def channel_map(self) -> openfresco.ChannelMap:
+        """The :class:`~messages.openfresco.ChannelMap` of these settings."""
+        return openfresco.ChannelMap(
+            self.control.model_dump(), self.daq.model_dump(), self.data_size
+        )
 
 
 @dataclass(frozen=True)

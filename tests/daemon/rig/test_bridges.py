@@ -1,9 +1,12 @@
-"""The hardware bridges against the emulator on loopback (real sockets): the same plant gives the
-virtual rig's histories, latency and loss are survived and counted, a killed emulator ends in a
-safe stop within the watchdog time with every step in the MCAP."""
+"""The hardware bridges against the emulator on loopback (real sockets), for every variant (udp,
+GenericTCP over TCP and over UDP, a LabVIEW/xPC-like server with its own clock and no velocity):
+the same plant gives the virtual rig's histories, latency and loss are survived and counted, a
+stalled TCP stream is resynchronised by order, a killed emulator ends in a safe stop within the
+watchdog time with every step in the MCAP, and a stopped one in "safe stop unconfirmed"."""
 
 from __future__ import annotations
 
+import math
 import os
 import re
 import signal
@@ -21,7 +24,10 @@ from daemon.config.root import config_from_mapping
 from daemon.log.recorder import Recorder
 from daemon.loop.chain import run_chain
 from daemon.loop.steps import PhysicsBackend
+from daemon.lifecycle import ReturnType
 from daemon.rig.emulator import RigEmulator
+from daemon.rig.interface import RigCommand
+from daemon.rig.registry import create_backend
 from messages.codes import Reason, RigFlags
 
 N = 1500  # 3 s of the route: the approach and the first metres of the side span
@@ -31,33 +37,43 @@ def _peak_diff(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.max(np.abs(a - b)) / np.max(np.abs(a)))
 
 
-@pytest.mark.parametrize("emulator", ["udp", "openfresco"], indirect=True)
+ALL = ["udp", "openfresco", "openfresco-udp", "labview"]
+
+
+@pytest.mark.parametrize("emulator", ALL, indirect=True)
 def test_same_plant_zero_latency_matches_virtual(
     emulator: RigEmulator, numerical: PhysicsBackend, bridge_config: Any
 ) -> None:
-    proto = emulator.protocol
-    cfg = bridge_config(proto, emulator.address[1])
+    variant = emulator.variant  # type: ignore[attr-defined]
+    cfg = bridge_config(variant, emulator.address[1])
     virtual = run_chain(
         config_from_mapping({"rig": {"law_timing": "causal"}}), N, numerical=numerical
     )
     res = run_chain(cfg, N, numerical=numerical)
     assert res.outcome == "completed", res.events
+    # not one answer dropped, even from the server that sends its own clock as daq time
     assert res.stats["missed"] == 0 and res.stats["rejected"] == {}
     assert res.flags[0] & RigFlags.HARDWARE
-    # the issue's criterion is 1 % of peak; the same numerics over the socket give ~0
-    assert _peak_diff(virtual.a_body, res.a_body) <= 0.01
-    assert _peak_diff(virtual.a_body, res.a_body) <= 1e-12
-    assert _peak_diff(virtual.f_ss, res.f_ss) <= 1e-12
+    err = _peak_diff(virtual.a_body, res.a_body)
+    print(f"{variant}: a_body differs from the virtual rig's by {err:.2e} of peak")
+    if variant != "labview":  # the same numerics over the socket give ~0
+        assert err <= 0.01  # the issue's criterion
+        assert err <= 1e-12 and _peak_diff(virtual.f_ss, res.f_ss) <= 1e-12
+    else:
+        # no velocity from the server: v_m is differenced from x_m (0.8 % of peak off the
+        # plant's own), and the clipped skyhook's current is that sensitive to it (v_m scaled
+        # by 1.01 in the virtual rig moves a_body by 3.9 % of peak); ~4 % here
+        assert err <= 0.06
     assert emulator.stats.sessions == 1
 
 
-@pytest.mark.parametrize("emulator", ["udp", "openfresco"], indirect=True)
+@pytest.mark.parametrize("emulator", ["udp", "openfresco-udp"], indirect=True)
 def test_latency_and_loss_complete_with_misses_counted(
     emulator: RigEmulator, numerical: PhysicsBackend, bridge_config: Any
 ) -> None:
     emulator.latency_s = 0.5e-3
     emulator.loss = 0.01
-    cfg = bridge_config(emulator.protocol, emulator.address[1], reply_timeout_ms=20.0)
+    cfg = bridge_config(emulator.variant, emulator.address[1], reply_timeout_ms=20.0)  # type: ignore[attr-defined]
     res = run_chain(cfg, 1000, numerical=numerical)
     assert res.outcome == "completed", res.events
     lost = emulator.stats.lost_in + emulator.stats.lost_out
@@ -69,6 +85,41 @@ def test_latency_and_loss_complete_with_misses_counted(
     assert (res.flags[~res.fresh] & RigFlags.HELD).all()
     # the rtt includes the added latency
     assert np.median(res.rtt_ns[res.fresh]) >= 0.5e6
+
+
+@pytest.mark.parametrize("emulator", ["openfresco"], indirect=True)
+def test_a_stalled_tcp_stream_is_resynchronised_by_order(
+    emulator: RigEmulator, numerical: PhysicsBackend, bridge_config: Any
+) -> None:
+    # over TCP a lost segment comes again ~0.2 s later and holds back every answer behind it;
+    # the bridge, counting its requests, discards each late answer and takes the right one
+    emulator.loss = 0.004
+    cfg = bridge_config(
+        "openfresco",
+        emulator.address[1],
+        reply_timeout_ms=5.0,
+        rig={"openfresco": {"check_time": True}, "interlock": {"watchdog_steps": 10_000}},
+    )
+    res = run_chain(cfg, 1000, numerical=numerical)
+    assert res.outcome == "completed", res.events
+    rej = res.stats["rejected"]
+    assert emulator.stats.lost_out >= 1 and rej.get("LATE", 0) >= 1
+    # with the time echo checked, no answer was ever taken for the wrong step
+    assert "TIME_MISMATCH" not in rej and "UNSOLICITED" not in rej
+    # each stall holds ~0.2 s / 5 ms = 40 steps, then the answers are in step again
+    runs = np.diff(np.flatnonzero(np.diff(np.r_[1, res.fresh.astype(int), 1]) != 0))[::2]
+    assert runs.max() <= 60 and res.fresh.mean() >= 0.7
+
+
+@pytest.mark.parametrize("emulator", ["labview"], indirect=True)
+def test_checking_the_time_echo_against_a_server_with_its_own_clock_starves(
+    emulator: RigEmulator, numerical: PhysicsBackend, bridge_config: Any
+) -> None:
+    cfg = bridge_config("labview", emulator.address[1], rig={"openfresco": {"check_time": True}})
+    res = run_chain(cfg, 200, numerical=numerical)
+    n_wd = cfg.rig.interlock.watchdog_steps
+    assert res.outcome == "tripped" and res.stats["replies"] < n_wd
+    assert res.stats["rejected"]["TIME_MISMATCH"] >= cfg.rig.interlock.watchdog_steps
 
 
 def _start_emulator_process(watchdog_ms: float) -> tuple[subprocess.Popen[str], int]:
@@ -130,9 +181,80 @@ def test_emulator_killed_mid_run_safe_stop_and_every_step_in_the_mcap(
     detect_ms = (tick[k] - killed[0]) / 1e6 + 1.0
     print(f"emulator killed: watchdog trip {detect_ms:.1f} ms later, at step {k}")
     assert detect_ms <= 50.0  # a crash detected within 50 ms (25 steps)
-    assert res.stop_steps == round(0.05 / 0.002)  # the ramp went on without answers
+    # the ramp went on without answers, then the confirmation window, unconfirmed
+    confirm = round(cfg.rig.interlock.safe_stop_confirm_s / 0.002)
+    assert res.stop_steps == round(0.05 / 0.002) + confirm - 1
+    (unconfirmed,) = [e for e in res.events if e.reason is Reason.SAFE_STOP_UNCONFIRMED]
+    assert "no reply" in unconfirmed.message or "last measured" in unconfirmed.message
     reader = LogReader(path)
     steps = [s.step for s in reader.steps()]
     assert steps == list(range(k + 1))
     events = list(LogReader(path).events())
     assert any(e.reason == "RIG_WATCHDOG" and e.step == k for e in events)
+
+
+def test_emulator_stopped_mid_run_gives_safe_stop_unconfirmed_not_done(
+    numerical: PhysicsBackend, bridge_config: Any, tmp_path: Path
+) -> None:
+    proc, port = _start_emulator_process(watchdog_ms=1000.0)
+    try:
+        cfg = bridge_config("udp", port, reply_timeout_ms=1.0, loop={"safe_stop_ramp_s": 0.05})
+        stopped: list[int] = []
+
+        def stop() -> None:
+            time.sleep(0.6)
+            stopped.append(time.monotonic_ns())
+            proc.send_signal(signal.SIGSTOP)
+
+        threading.Thread(target=stop, daemon=True).start()
+        path = tmp_path / "stopped.mcap"
+        rec = Recorder(path, run_id="rig-stop-test")
+        rec.start()
+        try:
+            res = run_chain(cfg, 2000, numerical=numerical, rate_hz=500.0, recorder=rec)
+        finally:
+            rec.finish({"outcome": "test"})
+    finally:
+        proc.send_signal(signal.SIGCONT)
+        proc.kill()
+        proc.wait()
+    assert res.outcome == "tripped" and stopped
+    reasons = [e.reason for e in res.events]
+    assert Reason.RIG_WATCHDOG in reasons and Reason.SAFE_STOP_UNCONFIRMED in reasons
+    assert Reason.SAFE_STOP_CONFIRMED not in reasons
+    (ev,) = [e for e in res.events if e.reason is Reason.SAFE_STOP_UNCONFIRMED]
+    assert ev.severity.name == "FAULT" and "safe stop unconfirmed" in ev.message
+    assert "mm" in ev.message  # the last measured state
+    from daemon.log.reader import LogReader
+
+    logged = [e for e in LogReader(path).events() if e.reason == "SAFE_STOP_UNCONFIRMED"]
+    assert len(logged) == 1 and "safe stop unconfirmed" in logged[0].message
+
+
+@pytest.mark.parametrize("emulator", ALL, indirect=True)
+def test_a_live_rig_confirms_the_safe_stop(emulator: RigEmulator, bridge_config: Any) -> None:
+    cfg = bridge_config(
+        emulator.variant,  # type: ignore[attr-defined]
+        emulator.address[1],
+        rig={"law": {"kind": "constant_current", "current": 1.0}},
+        loop={"safe_stop_ramp_s": 0.1},
+    )
+    b = create_backend(cfg)
+    assert b.configure() is ReturnType.OK and b.activate() is ReturnType.OK, b.error_message
+    cmd = RigCommand()
+    for k in range(300):
+        cmd.step, cmd.u_c = k, 3e-3 * math.sin(2 * math.pi * k * 0.002)
+        assert b.exchange(cmd) is ReturnType.OK
+    assert abs(b.state.x_m) > 1e-3 and b.state.current_cmd == 1.0
+    b.start_safe_stop()
+    k = 300
+    while not b.safe_stop_done:
+        cmd.step = k
+        b.exchange(cmd)
+        k += 1
+        assert k < 300 + 50 + b.confirm_steps + 5
+    assert b.safe_stop_confirmed is True, b.safe_stop_detail
+    assert abs(b.state.x_m) <= cfg.rig.interlock.neutral_tolerance_m
+    ev = [e for e in b.drain_events() if e.reason is Reason.SAFE_STOP_CONFIRMED]
+    assert len(ev) == 1 and "confirmed" in ev[0].message and k >= 350  # after the ramp
+    b.shutdown()

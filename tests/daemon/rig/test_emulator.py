@@ -1,10 +1,13 @@
-"""The rig emulator as hardware must behave: watchdog hold with zero current, re-arm only on a new
-session, FINAL, catching up lost steps, GenericTCP actions, added latency."""
+"""The rig emulator as hardware must behave: watchdog armed by the first command and holding
+with zero current, re-armed only by a new session, FINAL, probes that change nothing, catching
+up lost steps, GenericTCP actions and layouts, a client that pauses after its sizes, added
+latency."""
 
 from __future__ import annotations
 
 import socket
 import struct
+import threading
 import time
 from typing import Any
 
@@ -49,7 +52,7 @@ def _drive(b: Any, n: int, k0: int = 0, amp: float = 2e-3, v: float = 0.2) -> li
 
 
 def test_watchdog_holds_position_and_zeroes_current(bridge_config: Any) -> None:
-    emu = RigEmulator(RthsConfig(), "udp", watchdog_s=0.03)
+    emu = RigEmulator(RthsConfig(), "udp", port=0, watchdog_s=0.03)
     with emu:
         law = {"law": {"kind": "constant_current", "current": 1.0}}
         b = _udp_bridge(bridge_config, emu.address[1], rig=law)
@@ -77,7 +80,7 @@ def test_watchdog_holds_position_and_zeroes_current(bridge_config: Any) -> None:
 
 
 def test_final_command_leaves_the_rig_safe_without_a_trip(bridge_config: Any) -> None:
-    emu = RigEmulator(RthsConfig(), "udp", watchdog_s=0.02)
+    emu = RigEmulator(RthsConfig(), "udp", port=0, watchdog_s=0.02)
     with emu:
         b = _udp_bridge(bridge_config, emu.address[1])
         _drive(b, 50)
@@ -91,7 +94,7 @@ def test_final_command_leaves_the_rig_safe_without_a_trip(bridge_config: Any) ->
 
 def test_a_gap_in_steps_is_filled_by_holding_the_last_command() -> None:
     cfg = RthsConfig()
-    emu = RigEmulator(cfg, "udp", watchdog_s=5.0)
+    emu = RigEmulator(cfg, "udp", port=0, watchdog_s=5.0)
     ref = RigPhysics(cfg)
     with emu:
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -102,7 +105,7 @@ def test_a_gap_in_steps_is_filled_by_holding_the_last_command() -> None:
         def send(step: int, u: float, i: float, flags: int = CommandFlags.ENABLE) -> UdpReply:
             nonlocal seq
             seq += 1
-            s.send(encode_command(7, seq, step, 0, u, i, flags))
+            s.send(encode_command(7, seq, step, u, i, flags))
             r = decode_reply(s.recv(256))
             assert isinstance(r, UdpReply)
             return r
@@ -118,18 +121,18 @@ def test_a_gap_in_steps_is_filled_by_holding_the_last_command() -> None:
 
 
 def test_unarmed_commands_and_out_of_range_current() -> None:
-    emu = RigEmulator(RthsConfig(), "udp", watchdog_s=5.0)
+    emu = RigEmulator(RthsConfig(), "udp", port=0, watchdog_s=5.0)
     with emu:
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         s.settimeout(1.0)
         s.connect(emu.address)
-        s.send(encode_command(9, 1, 0, 0, 1e-3, 0.5, CommandFlags.ENABLE))  # no RESET
+        s.send(encode_command(9, 1, 0, 1e-3, 0.5, CommandFlags.ENABLE))  # no RESET
         r = decode_reply(s.recv(256))
         assert isinstance(r, UdpReply) and r.status & ReplyStatus.TRIPPED
-        s.send(encode_command(9, 2, 0, 0, 1e-3, 0.5, CommandFlags.ENABLE | CommandFlags.RESET))
+        s.send(encode_command(9, 2, 0, 1e-3, 0.5, CommandFlags.ENABLE | CommandFlags.RESET))
         r = decode_reply(s.recv(256))
         assert isinstance(r, UdpReply) and r.status == ReplyStatus.OK
-        s.send(encode_command(9, 3, 1, 0, 1e-3, 9.0, CommandFlags.ENABLE))  # 9 A > I_max
+        s.send(encode_command(9, 3, 1, 1e-3, 9.0, CommandFlags.ENABLE))  # 9 A > I_max
         r = decode_reply(s.recv(256))
         assert isinstance(r, UdpReply) and r.status & ReplyStatus.CMD_REJECTED
         s.send(b"garbage")
@@ -138,7 +141,9 @@ def test_unarmed_commands_and_out_of_range_current() -> None:
 
 
 def test_added_latency_shows_in_the_round_trip(bridge_config: Any) -> None:
-    emu = RigEmulator(RthsConfig(), "udp", latency_s=3e-3, jitter_s=1e-3, seed=3, watchdog_s=5.0)
+    emu = RigEmulator(
+        RthsConfig(), "udp", port=0, latency_s=3e-3, jitter_s=1e-3, seed=3, watchdog_s=5.0
+    )
     with emu:
         b = _udp_bridge(bridge_config, emu.address[1])
         _drive(b, 30)
@@ -201,48 +206,60 @@ def test_generic_tcp_bad_sizes_are_refused(emulator: RigEmulator) -> None:
 
 
 def test_openfresco_bridge_sends_the_ecgenerictcp_stream(bridge_config: Any) -> None:
-    # a bare server records what the client sends: sizes, trial + daq records, DIE
+    # a bare server records what the client sends: sizes, a getDaq probe, trial + daq records
+    # (the same buffer, as ECGenericTCP's), the hold, DIE
     srv = socket.socket()
     srv.bind(("127.0.0.1", 0))
     srv.listen(1)
+    port = srv.getsockname()[1]
     cfg = bridge_config(
-        "openfresco",
-        srv.getsockname()[1],
-        rig={
-            "openfresco": {"port": srv.getsockname()[1], "data_size": 16, "reply_timeout_ms": 20.0}
-        },
+        "openfresco", port, rig={"openfresco": {"data_size": 16, "reply_timeout_ms": 20.0}}
     )
     b = OpenFrescoBridge(cfg)
-    assert b.configure() is ReturnType.OK
-    conn, _ = srv.accept()
-    conn.settimeout(2.0)
-    head = conn.recv(44)
-    assert struct.unpack("=11i", head) == (*CTRL_SIZES, *DAQ_SIZES, 16)
+    conn: list[socket.socket] = []
+
+    def serve_probe() -> None:
+        c, _ = srv.accept()
+        c.settimeout(2.0)
+        conn.append(c)
+        assert struct.unpack("=11i", c.recv(44)) == (*CTRL_SIZES, *DAQ_SIZES, 16)
+        assert _recv_record(c, 16)[0] == Action.GET_DAQ_RESPONSE
+        c.sendall(_record(16, 0.0, 0.0, 12.0, 0.0))
+
+    t = threading.Thread(target=serve_probe)
+    t.start()
+    assert b.configure() is ReturnType.OK, b.error_message
+    t.join()
+    (c,) = conn
+    assert b.probe_answer is not None and b.probe_answer[2] == 12.0
     assert b.activate() is ReturnType.OK
-    cmd = RigCommand(step=3, u_c=1.5e-3, v_body=0.0)
-    b.write(cmd)
-    trial = _recv_record(conn, 16)
-    ask = _recv_record(conn, 16)
+    b.write(RigCommand(step=3, u_c=1.5e-3, v_body=0.0))
+    trial = _recv_record(c, 16)
+    ask = _recv_record(c, 16)
     assert trial[0] == Action.SET_TRIAL_RESPONSE and trial[1] == 1.5e-3
     assert trial[2] == 0.0 and trial[3] == pytest.approx(3 * 0.002)
-    assert ask[0] == Action.GET_DAQ_RESPONSE
-    # an answer for an earlier step is discarded; then the right one is taken
-    conn.sendall(_record(16, 9.0, 0.0, 0.0, 2 * 0.002) + _record(16, 1.4e-3, 0.01, 55.0, 0.006))
-    assert b.read() is ReturnType.OK
+    assert ask[0] == Action.GET_DAQ_RESPONSE and (ask[1:] == trial[1:]).all()
+    # the answer comes after the timeout: the step holds; the next step discards it by order
+    assert b.read() is ReturnType.OK and not b.state.fresh
+    c.sendall(_record(16, 9.0, 0.0, 0.0, 0.0))
+    b.write(RigCommand(step=4, u_c=1.6e-3))
+    _recv_record(c, 16), _recv_record(c, 16)
+    c.sendall(_record(16, 1.4e-3, 0.01, 55.0, 0.0))  # daq time 0: no echo needed
+    assert b.read() is ReturnType.OK and b.state.fresh
     assert (b.state.x_m, b.state.v_m, b.state.force) == (1.4e-3, 0.01, 55.0)
     assert b.stats.rejected == {"LATE": 1}
     b.deactivate()
-    hold = _recv_record(conn, 16)
+    hold = _recv_record(c, 16)
     assert hold[0] == Action.SET_TRIAL_RESPONSE and hold[2] == 0.0
     b.cleanup()
-    die = _recv_record(conn, 16)
+    die = _recv_record(c, 16)
     assert die[0] == Action.DIE
-    conn.close()
+    c.close()
     srv.close()
 
 
 def test_openfresco_connection_lost_trips_at_once(bridge_config: Any) -> None:
-    emu = RigEmulator(RthsConfig(), "openfresco", watchdog_s=5.0)
+    emu = RigEmulator(RthsConfig(), "openfresco", port=0, watchdog_s=5.0)
     with emu:
         b = OpenFrescoBridge(bridge_config("openfresco", emu.address[1]))
         assert b.configure() is ReturnType.OK and b.activate() is ReturnType.OK
@@ -251,7 +268,8 @@ def test_openfresco_connection_lost_trips_at_once(bridge_config: Any) -> None:
         rv = _drive(b, 3, k0=20)
         assert ReturnType.DEACTIVATE in rv
         ev = b.drain_events()
-        assert ev[0].reason is Reason.HARDWARE_ERROR and "connection" in ev[0].message
+        assert ev[0].reason is Reason.RIG_LINK_LOST and "closed the connection" in ev[0].message
+        assert f":{emu.address[1]}" in ev[0].message
         b.shutdown()
 
 
@@ -261,4 +279,105 @@ def test_openfresco_server_missing_fails_configure(bridge_config: Any) -> None:
     port = s.getsockname()[1]
     s.close()
     b = OpenFrescoBridge(bridge_config("openfresco", port))
-    assert b.configure() is ReturnType.ERROR and str(port) in b.error_message
+    t0 = time.monotonic()
+    assert b.configure() is ReturnType.ERROR and f"127.0.0.1:{port}" in b.error_message
+    assert "Connection refused" in b.error_message and time.monotonic() - t0 < 1.0
+
+
+def test_default_ports_are_the_backends_defaults() -> None:
+    from daemon.rig.emulator import DEFAULT_PORTS
+    from daemon.rig.settings import OpenFrescoSettings, UdpSettings
+
+    assert DEFAULT_PORTS == {"udp": UdpSettings().port, "openfresco": OpenFrescoSettings().port}
+    assert RigEmulator(RthsConfig(), "openfresco")._port == OpenFrescoSettings().port
+
+
+def test_generic_tcp_watchdog_arms_at_the_first_command_not_at_connect() -> None:
+    emu = RigEmulator(RthsConfig(), "openfresco", port=0, watchdog_s=0.03)
+    with emu:
+        n = 32
+        c = socket.create_connection(emu.address, timeout=2.0)
+        head = encode_sizes(CTRL_SIZES, DAQ_SIZES, n)
+        c.sendall(head[:20])  # a client that pauses inside its sizes …
+        time.sleep(0.08)
+        c.sendall(head[20:])
+        time.sleep(0.12)  # … and after them (OpenFresco waits for the operator here)
+        c.sendall(_record(n, Action.GET_DAQ_RESPONSE))  # a probe is not a command
+        assert _recv_record(c, n)[0] == 0.0
+        time.sleep(0.08)
+        assert not emu.tripped and not emu.armed and emu.client is not None
+        c.sendall(_record(n, Action.SET_TRIAL_RESPONSE, 1e-3, 0.5, 0.0))
+        assert _wait(lambda: emu.armed)
+        assert _wait(lambda: emu.tripped, 1.0)  # then silence trips it: connection closed
+        assert c.recv(8) == b""
+        c.close()
+
+
+def test_generic_tcp_refuses_a_client_whose_sizes_differ_from_its_layout() -> None:
+    from daemon.config.root import config_from_mapping
+
+    # a server measuring disp and force only (no velocity), current in disp[1]
+    cfg = config_from_mapping(
+        {
+            "rig": {
+                "openfresco": {
+                    "control": {"current": "disp[1]", "time": "none"},
+                    "daq": {"v_m": "none", "time": "none"},
+                }
+            }
+        }
+    )
+    emu = RigEmulator(cfg, "openfresco", port=0, daq_vectors=("disp", "force"), watchdog_s=5.0)
+    with emu:
+        c = _raw_tcp(emu.address[1], CTRL_SIZES, DAQ_SIZES, 16)  # the default layout
+        assert c.recv(8) == b""
+        c.close()
+        assert _wait(lambda: emu.stats.rejected == 1)
+        assert "layout" in emu.stats.last_reason
+        c = _raw_tcp(emu.address[1], (2, 0, 0, 0, 0), (1, 0, 0, 1, 0), 16)
+        c.sendall(_record(16, Action.SET_TRIAL_RESPONSE, 1e-3, 0.7))
+        c.sendall(_record(16, Action.GET_DAQ_RESPONSE))
+        daq = _recv_record(c, 16)
+        assert daq[0] == emu.physics.x_m and daq[1] == emu.physics.force
+        assert emu.physics.current_cmd == 0.7  # the current came from disp[1]
+        c.close()
+
+
+def test_probe_answers_the_present_state_and_changes_nothing() -> None:
+    emu = RigEmulator(RthsConfig(), "udp", port=0, watchdog_s=0.03)
+    with emu:
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.settimeout(1.0)
+        s.connect(emu.address)
+        for seq in range(1, 4):
+            s.send(encode_command(0, seq, 0, 5e-3, 1.0, CommandFlags.PROBE))
+            r = decode_reply(s.recv(256))
+            assert isinstance(r, UdpReply) and r.sequence == seq and r.session == 0
+            assert r.status & ReplyStatus.SAFE_STATE and r.x_m == 0.0
+        time.sleep(0.06)
+        assert emu.stats.probes == 3 and emu.stats.commands == 0
+        assert emu.stats.applied_steps == 0 and not emu.armed and not emu.tripped
+        s.close()
+
+
+def test_generic_tcp_over_udp_hello_sizes_records_and_its_own_clock() -> None:
+    emu = RigEmulator(
+        RthsConfig(), "openfresco", port=0, openfresco_transport="udp", daq_time="clock"
+    )
+    with emu:
+        n = 16
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.settimeout(1.0)
+        s.connect(emu.address)
+        s.send(b"a")
+        assert s.recv(16) == b"b"
+        s.send(encode_sizes(CTRL_SIZES, DAQ_SIZES, n))
+        time.sleep(0.05)
+        s.send(_record(n, Action.SET_TRIAL_RESPONSE, 1e-3, 0.5, 123.0))
+        s.send(_record(n, Action.GET_DAQ_RESPONSE))
+        daq = np.frombuffer(s.recv(65536), dtype=np.float64)
+        assert daq.size == n and daq[0] == emu.physics.x_m
+        assert 0.04 < daq[3] < 1.0  # its own clock since the hello, not the 123 s it was sent
+        s.send(_record(n, Action.DIE))
+        assert _wait(lambda: emu.peer is None and emu.safe_state)
+        s.close()
