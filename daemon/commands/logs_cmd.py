@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
+from rich.markup import escape
 from rich.progress import BarColumn, DownloadColumn, Progress, TimeRemainingColumn
 from rich.table import Table
 
@@ -74,6 +75,8 @@ def _print_summary(s: LogSummary) -> None:
     head.add_row("versions", versions or "–")
     if s.rt:
         head.add_row("RT settings", ", ".join(f"{k}={v}" for k, v in s.rt.items()))
+    if s.rig:
+        head.add_row("rig", escape(f"{s.rig['backend']} ({s.rig['endpoint']})"))
     if s.config:
         head.add_row("config", ", ".join(f"{k}={v}" for k, v in list(s.config.items())[:12]))
     head.add_row("duration", f"{s.duration_s:.3f} s")

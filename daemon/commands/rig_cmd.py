@@ -1,4 +1,5 @@
-"""``rths rig list`` (the rig backends and their settings) and ``rths rig-emulator``."""
+"""``rths rig list`` (the rig backends and their settings), ``rths rig check`` (is the configured
+rig there?) and ``rths rig-emulator``."""
 
 from __future__ import annotations
 
@@ -29,6 +30,18 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
+def _settings_table(title: str, fields: list[dict[str, Any]]) -> Table:
+    """Key, default, meaning: keys in full (folded, never cut), the meaning wrapped."""
+    s = Table(title=escape(title))
+    width = max((len(f["key"]) for f in fields), default=10)
+    s.add_column("key", min_width=width, overflow="fold")
+    s.add_column("default", justify="right", overflow="fold")
+    s.add_column("meaning (unit)", ratio=1, overflow="fold")
+    for f in fields:
+        s.add_row(f["key"], escape(_fmt(f["default"])), escape(f["description"]))
+    return s
+
+
 @rig_app.command("list")
 def list_backends(as_json: JsonOption = False) -> None:
     """The rig backends (chosen by rig.backend), their settings with units and defaults, and
@@ -48,22 +61,63 @@ def list_backends(as_json: JsonOption = False) -> None:
         t.add_row(b["name"], "real" if b["hardware"] else "plant model", escape(b["summary"]))
     console.print(t)
     for b in backends:
-        if not b["settings"]:
-            continue
-        s = Table(title=escape(f"[{b['section']}] settings of '{b['name']}'"))
-        s.add_column("key")
-        s.add_column("default", justify="right")
-        s.add_column("meaning (unit)")
-        for f in b["settings"]:
-            s.add_row(f["key"], _fmt(f["default"]), escape(f["description"]))
-        console.print(s)
-    s = Table(title=escape("[rig.interlock] limits (every backend, before anything is sent)"))
-    s.add_column("key")
-    s.add_column("default", justify="right")
-    s.add_column("meaning (unit)")
-    for f in interlocks:
-        s.add_row(f["key"], _fmt(f["default"]), escape(f["description"]))
-    console.print(s)
+        if b["settings"]:
+            console.print(
+                _settings_table(f"[{b['section']}] settings of '{b['name']}'", b["settings"])
+            )
+    console.print(
+        _settings_table(
+            "[rig.interlock] limits (every backend, before anything is sent)", interlocks
+        )
+    )
+
+
+@rig_app.command("check")
+def check_rig(config: ConfigOption = None, as_json: JsonOption = False) -> None:
+    """Check that the configured rig answers: connect and probe it, moving nothing.
+
+    udp: PROBE commands (the rig answers with its measurement and changes nothing).
+    openfresco: connect, send the sizes, one getDaqResponse, then DIE (the server sees a
+    client come and go). Exit 3 naming the endpoint and the cause when it does not answer.
+    """
+    from daemon.rig.registry import check_link
+
+    cfg = load_config(config)
+    if cfg.rig.backend == "virtual":
+        raise InputError("rig.backend = 'virtual' has no link to check; set udp or openfresco")
+    backend = check_link(cfg)
+    info: dict[str, Any] = {"backend": backend.NAME, "endpoint": backend.endpoint}
+    info.update(_probe_values(backend))
+    if as_json:
+        typer.echo(json.dumps(info, default=str))
+        return
+    vals = ", ".join(f"{k} {_fmt(v)}" for k, v in info.items() if k != "backend")
+    console.print(f"rig answers: {escape(vals)}", highlight=False)
+
+
+def _probe_values(backend: Any) -> dict[str, Any]:
+    """What the rig answered to the probe (SI units)."""
+    rep = getattr(backend, "probe_reply", None)
+    if rep is not None:  # udp
+        from messages.rig_udp import ReplyStatus
+
+        return {
+            "x_m": rep.x_m,
+            "v_m": rep.v_m,
+            "force_n": rep.force,
+            "current_a": rep.current,
+            "status": str(ReplyStatus(rep.status)),
+        }
+    ans = getattr(backend, "probe_answer", None)
+    if ans is None:
+        return {}
+    m = backend.map
+    out = {}
+    for q, unit in (("x_m", "x_m"), ("v_m", "v_m"), ("force", "force_n"), ("current", "current_a")):
+        i = m.daq_offset(q)
+        if i is not None:
+            out[unit] = float(ans[i])
+    return out
 
 
 def rig_emulator(
@@ -71,8 +125,38 @@ def rig_emulator(
         str, typer.Option("--protocol", help="udp (rths rig protocol) or openfresco (GenericTCP).")
     ] = "udp",
     port: Annotated[
-        int, typer.Option("--port", help="Port to listen on; 0 picks a free one (printed).")
-    ] = 47800,
+        int | None,
+        typer.Option(
+            "--port",
+            help="Port to listen on; 0 picks a free one (printed). Default: the backend's "
+            "default port, 47800 for udp (rig.udp.port), 8090 for openfresco "
+            "(rig.openfresco.port).",
+            show_default=False,
+        ),
+    ] = None,
+    transport: Annotated[
+        str,
+        typer.Option(
+            "--transport",
+            help="openfresco only: tcp, or udp (ECGenericTCP -udp, rig.openfresco.transport).",
+        ),
+    ] = "tcp",
+    daq_time: Annotated[
+        str,
+        typer.Option(
+            "--daq-time",
+            help="openfresco only: what the daq time carries: echo (the control time), clock "
+            "(the server's own clock, s, as LabVIEW/xPC servers do) or zero.",
+        ),
+    ] = "echo",
+    daq_vectors: Annotated[
+        str,
+        typer.Option(
+            "--daq-vectors",
+            help="openfresco only: the daq vectors this server measures, comma-separated "
+            "(disp,force: a server without velocity); a client asking for others is refused.",
+        ),
+    ] = "disp,vel,accel,force,time",
     host: Annotated[
         str, typer.Option("--host", help="Address to listen on (loopback by default).")
     ] = "127.0.0.1",
@@ -105,16 +189,25 @@ def rig_emulator(
 ) -> None:
     """Play the hardware: the actuator plant and the Dahl damper behind a real socket.
 
-    The physics come from the configuration (controller.actuator, damper, simulation.dt).
-    Prints 'listening on PROTOCOL HOST:PORT', serves until Ctrl-C or SIGTERM (or
-    --duration-s), then prints its counts.
+    The physics come from the configuration (controller.actuator, damper, simulation.dt), and
+    so does the GenericTCP channel map (rig.openfresco.control / .daq). Its watchdog arms at
+    the first command of a session. Prints 'listening on PROTOCOL HOST:PORT', serves until
+    Ctrl-C or SIGTERM (or --duration-s), then prints its counts.
     """
-    from daemon.rig.emulator import RigEmulator
+    from daemon.rig.emulator import RESP_NAMES, RigEmulator
 
     if protocol not in ("udp", "openfresco"):
         raise InputError(f"--protocol must be udp or openfresco, got {protocol!r}")
-    if not 0 <= port <= 65535:
+    if port is not None and not 0 <= port <= 65535:
         raise InputError(f"--port must be in 0..65535, got {port}")
+    if transport not in ("tcp", "udp"):
+        raise InputError(f"--transport must be tcp or udp, got {transport!r}")
+    if daq_time not in ("echo", "clock", "zero"):
+        raise InputError(f"--daq-time must be echo, clock or zero, got {daq_time!r}")
+    vectors = tuple(v.strip() for v in daq_vectors.split(",") if v.strip())
+    bad = [v for v in vectors if v not in RESP_NAMES]
+    if bad or not vectors:
+        raise InputError(f"--daq-vectors: {', '.join(bad) or 'none given'}; known: {RESP_NAMES}")
     if latency_ms < 0 or jitter_ms < 0:
         raise InputError("--latency-ms and --jitter-ms must not be negative")
     if not 0 <= loss < 1:
@@ -135,14 +228,18 @@ def rig_emulator(
         loss=loss,
         seed=seed,
         watchdog_s=watchdog_ms * 1e-3,
+        openfresco_transport=transport,  # type: ignore[arg-type]
+        daq_time=daq_time,  # type: ignore[arg-type]
+        daq_vectors=vectors,
     )
     try:
         bound = emu.open()
     except OSError as exc:
         raise InputError(
-            f"cannot listen on {protocol} {host}:{port}: {exc.strerror or exc}"
+            f"cannot listen on {protocol} {host}:{emu._port}: {exc.strerror or exc}"
         ) from None
-    typer.echo(f"listening on {protocol} {bound[0]}:{bound[1]}")
+    what = protocol if protocol == "udp" else f"{protocol} {emu.transport}"
+    typer.echo(f"listening on {what} {bound[0]}:{bound[1]}")
     sys.stdout.flush()
 
     def _stop(*_: object) -> None:

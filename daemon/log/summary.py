@@ -118,6 +118,8 @@ class LogSummary:
     rt: dict[str, str]
     config: dict[str, Any] | None
     attachments: list[str]
+    rig: dict[str, str] | None = None
+    """The rig backend and its endpoint (from the run's config attachment)."""
     steps: int = 0
     first_step: int | None = None
     last_step: int | None = None
@@ -164,6 +166,23 @@ def _flat_config(cfg: dict[str, Any] | None, depth: int = 2) -> dict[str, Any] |
 
     walk("", cfg, 1)
     return out
+
+
+def _rig(cfg: Any) -> dict[str, str] | None:
+    """``{"backend", "endpoint"}`` of a run's config (as dumped to its attachment)."""
+    rig = cfg.get("rig") if isinstance(cfg, dict) else None
+    if not isinstance(rig, dict) or not isinstance(rig.get("backend"), str):
+        return None
+    backend = rig["backend"]
+    own = rig.get(backend) if isinstance(rig.get(backend), dict) else {}
+    if backend == "udp":
+        endpoint = f"udp {own.get('host', '?')}:{own.get('port', '?')}"
+    elif backend == "openfresco":
+        where = f"{own.get('host', '?')}:{own.get('port', '?')}"
+        endpoint = f"openfresco {own.get('transport', 'tcp')} {where}"
+    else:
+        endpoint = "in process"
+    return {"backend": backend, "endpoint": endpoint}
 
 
 def _truthy(s: str | None) -> bool:
@@ -271,6 +290,7 @@ def summarize(reader: LogReader, progress: Callable[[int, int], None] | None = N
         try:
             cfg = loads(config_blob)
             summary.config = _flat_config(cfg if isinstance(cfg, dict) else None)
+            summary.rig = _rig(cfg)
         except ValueError:
             summary.config = None
     if first_t is not None and last_t is not None:

@@ -4,7 +4,8 @@ The configuration itself is validated when it is loaded (:mod:`daemon.config.roo
 backend, unstable plant, deadline longer than the period). Here: the run fits the route, the
 LSTM model folder exists and matches the step, the supervisor's listen port is free, nodes on
 other hosts can reach the supervisor, the TLS files are valid and the routers answer
-(:func:`daemon.transport.checks.check_transport`), and the log file can be created.
+(:func:`daemon.transport.checks.check_transport`), a ``udp`` rig run here answers its probe
+(:func:`daemon.rig.registry.check_link`, exit 3), and the log file can be created.
 """
 
 from __future__ import annotations
@@ -55,6 +56,17 @@ def preflight(cfg: RthsConfig, source: str = "configuration") -> None:
         raise ConfigError(source, errors)
     check_listen_free(cfg.zenoh.listen)
     check_transport(cfg.zenoh, cfg.zenoh.listen)  # TLS files, routers reachable
+    _check_rig(cfg)
+
+
+def _check_rig(cfg: RthsConfig) -> None:
+    """A ``udp`` rig whose node runs here answers a probe (which moves nothing) before any
+    process starts. A GenericTCP server is not probed here: its session is the one client
+    connection the rig node opens (which fails at once, naming the cause, when refused)."""
+    if cfg.rig.backend == "udp" and "rig" in cfg.loop.spawn:
+        from daemon.rig.registry import check_link
+
+        check_link(cfg)
 
 
 def _check_model(cfg: RthsConfig) -> list[FieldError]:

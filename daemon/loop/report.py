@@ -5,7 +5,10 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from rich.markup import escape
 from rich.table import Table
+
+from daemon.rig.report import endpoint_of, read_report
 
 if TYPE_CHECKING:
     from daemon.loop.launcher import RunResult
@@ -30,6 +33,36 @@ def percentiles(values: np.ndarray) -> dict[str, float | int | None]:
     }
 
 
+def _rig(res: RunResult) -> dict[str, Any]:
+    """The rig backend, its endpoint, and what the rig node reported (fault, safe stop)."""
+    cfg = res.cfg
+    manifest = res.outcome.manifests.get("rig") or {}
+    rep = read_report(res.logs_dir / "rig.log") or {}
+    endpoint = (
+        manifest.get("endpoint") or rep.get("endpoint") or endpoint_of(cfg.rig.backend, cfg.rig)
+    )
+    return {
+        "backend": cfg.rig.backend,
+        "endpoint": endpoint,
+        "error": rep.get("error") or None,
+        "fault": rep.get("fault"),
+        "safe_stop": rep.get("safe_stop"),
+    }
+
+
+def _cause(res: RunResult, rig: dict[str, Any]) -> str | None:
+    """The rig's own words for a failed start or a rig fault (the bridge's message)."""
+    o = res.outcome
+    if o.clean:
+        return None
+    if rig["error"] and int(o.exit_code) == 3:
+        return f"rig: {rig['error']}"
+    fault = rig["fault"]
+    if fault and o.fault_node in ("rig", None):
+        return f"rig: {fault['message']}"
+    return None
+
+
 def summary(res: RunResult) -> dict[str, Any]:
     """Everything about a run, JSON-ready (SI units unless a name says otherwise)."""
     o = res.outcome
@@ -39,17 +72,20 @@ def summary(res: RunResult) -> dict[str, Any]:
         a0, a1, a2 = o.ats
         ats = {"a0": a0, "a1_s": a1, "a2_s2": a2, "amplitude": 1.0 / a0, "delay_s": a1 / a0}
     ticked = max(o.steps_ticked, 1)
+    rig = _rig(res)
     return {
         "run_id": o.run_id,
         "clean": o.clean,
         "exit_code": res.exit_code,
         "reason": o.reason.name,
         "message": o.message,
+        "cause": _cause(res, rig),
         "fault_node": o.fault_node,
         "rate_hz": o.rate_hz,
         "deadline_ms": cfg.deadline * 1e3,
         "duration_s": cfg.loop.duration_s,
         "numerical_backend": cfg.numerical.backend,
+        "rig": rig,
         "steps": {
             "planned": o.steps_planned,
             "ticked": o.steps_ticked,
@@ -87,7 +123,15 @@ def summary_table(s: dict[str, Any]) -> Table:
     t.add_column("what", style="bold")
     t.add_column("value")
     st = s["steps"]
-    t.add_row("outcome", s["message"])
+    t.add_row("outcome", escape(s["message"]))
+    if s.get("cause"):
+        t.add_row("cause", f"[red]{escape(s['cause'])}[/]")
+    rig = s["rig"]
+    t.add_row("rig", escape(f"{rig['backend']} ({rig['endpoint']})"))
+    stop = rig.get("safe_stop")
+    if stop is not None:
+        text = escape(stop["detail"])
+        t.add_row("safe stop", text if stop["confirmed"] else f"[red]{text}[/]")
     t.add_row(
         "steps",
         f"{st['ticked']:,} of {st['planned']:,} at {s['rate_hz']:g} Hz "

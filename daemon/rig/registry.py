@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Any
 
 from pydantic import BaseModel
 
+from daemon.errors import ExitCode, RthsError
 from daemon.rig.settings import BACKENDS, InterlockLimits
 
 if TYPE_CHECKING:
@@ -19,7 +20,9 @@ if TYPE_CHECKING:
     from daemon.rig.interface import RigBackend
 
 __all__ = [
+    "RigUnreachableError",
     "backend_class",
+    "check_link",
     "create_backend",
     "describe_backends",
     "describe_interlocks",
@@ -44,10 +47,40 @@ def create_backend(cfg: RthsConfig) -> RigBackend:
     return backend_class(cfg.rig.backend)(cfg)
 
 
+class RigUnreachableError(RthsError):
+    """The configured hardware rig did not answer its link check (exit 3)."""
+
+    exit_code = ExitCode.STARTUP_FAILURE
+
+
+def check_link(cfg: RthsConfig) -> RigBackend:
+    """Configure the configured backend (its link check), then close it again.
+
+    Returns the backend (closed; its probe's answer kept, e.g. ``probe_reply``).
+
+    Raises
+    ------
+    RigUnreachableError
+        The rig did not answer: the endpoint and the cause.
+    """
+    from daemon.lifecycle import ReturnType
+
+    backend = create_backend(cfg)
+    ok = backend.configure() is ReturnType.OK
+    why = backend.error_message
+    backend.shutdown()
+    if not ok:
+        raise RigUnreachableError(f"rig backend {backend.NAME} does not answer: {why}")
+    return backend
+
+
 def _fields(model: type[BaseModel], prefix: str) -> list[dict[str, Any]]:
     out = []
     for name, f in model.model_fields.items():
         default = f.get_default(call_default_factory=True)
+        if isinstance(default, BaseModel):  # a sub-table: its own keys
+            out.extend(_fields(type(default), f"{prefix}.{name}"))
+            continue
         out.append(
             {
                 "key": f"{prefix}.{name}",

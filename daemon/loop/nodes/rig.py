@@ -9,8 +9,9 @@ from typing import TYPE_CHECKING, Any
 
 from daemon.lifecycle import ReturnType
 from daemon.loop.node import LoopNode, StepFaultError
-from daemon.rig.interface import RigBackend, RigCommand
+from daemon.rig.interface import RigBackend, RigCommand, RigEvent
 from daemon.rig.registry import create_backend
+from daemon.rig.report import report_line
 from messages.codes import LifecycleState, Reason, Severity
 from messages.definitions import ControllerOutput, Message, RigOutput
 from messages.keys import RIG, Keys
@@ -29,7 +30,9 @@ class RigNode(LoopNode):
     The backend (``virtual``, ``udp``, ``openfresco``: :mod:`daemon.rig`) is chosen by
     configuration; this node never asks which. An interlock or watchdog trip of the backend is
     a fault with its reason. During a safe stop the backend ramps the actuator to neutral with
-    zero current, stepped on this node's own clock.
+    zero current, stepped on this node's own clock, until the rig's measurements confirm it (or
+    the backend gives up: "safe stop unconfirmed"). The node's log ends with the backend's
+    report (:mod:`daemon.rig.report`), which the run summary reads.
     """
 
     NAME = RIG
@@ -41,13 +44,16 @@ class RigNode(LoopNode):
         self.backend: RigBackend = create_backend(cfg)
         self._cmd = RigCommand()
         self._stop_asked = False
+        self._fault: RigEvent | None = None
 
     def input_key(self, keys: Keys) -> str:
         return keys.controller_out
 
     def on_configure(self) -> None:
         if self.backend.configure() is not ReturnType.OK:
-            raise RuntimeError(f"rig backend {self.backend.NAME}: {self.backend.error_message}")
+            msg = self.backend.error_message
+            log.error("%s", report_line(self.backend, error=msg))
+            raise RuntimeError(f"rig backend {self.backend.NAME}: {msg}")
 
     def on_activate(self) -> None:
         if self.backend.activate() is not ReturnType.OK:
@@ -64,9 +70,16 @@ class RigNode(LoopNode):
         rv = backend.exchange(cmd)
         trip = None
         for ev in backend.drain_events():
-            log.warning("step %d: %s %s: %s", ev.step, ev.severity.name, ev.reason.name, ev.message)
+            level = logging.ERROR if ev.reason is Reason.SAFE_STOP_UNCONFIRMED else logging.WARNING
+            if ev.severity is Severity.INFO:
+                level = logging.INFO
+            log.log(
+                level, "step %d: %s %s: %s", ev.step, ev.severity.name, ev.reason.name, ev.message
+            )
             if trip is None and ev.severity in (Severity.INTERLOCK, Severity.FAULT):
                 trip = ev
+                if self._fault is None and ev.reason is not Reason.SAFE_STOP_UNCONFIRMED:
+                    self._fault = ev
         if not self._stop_asked:
             if rv is ReturnType.ERROR:
                 raise StepFaultError(Reason.HARDWARE_ERROR, f"rig backend: {backend.error_message}")
@@ -94,6 +107,7 @@ class RigNode(LoopNode):
     def on_deactivate(self) -> None:
         log.info("backend %s: %s", self.backend.NAME, json.dumps(self.backend.stats.as_dict()))
         self.backend.deactivate()
+        log.info("%s", report_line(self.backend, self._fault, self.backend.error_message))
 
     def on_cleanup(self) -> None:
         self.backend.shutdown()
@@ -103,4 +117,9 @@ class RigNode(LoopNode):
         return False
 
     def manifest(self) -> dict[str, Any]:
-        return {"node": self.NAME, "backend": self.cfg.rig.backend, "law": self.cfg.rig.law.label()}
+        return {
+            "node": self.NAME,
+            "backend": self.cfg.rig.backend,
+            "endpoint": self.backend.endpoint,
+            "law": self.cfg.rig.law.label(),
+        }

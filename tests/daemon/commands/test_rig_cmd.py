@@ -24,16 +24,30 @@ def test_rig_list_json(capsys: pytest.CaptureFixture[str]) -> None:
     )
     udp = next(b for b in out["backends"] if b["name"] == "udp")
     keys = {f["key"]: f for f in udp["settings"]}
-    assert keys["rig.udp.reply_timeout_ms"]["default"] == 1.0
+    assert keys["rig.udp.reply_timeout_ms"]["default"] == 1.5
     assert "(ms)" in keys["rig.udp.reply_timeout_ms"]["description"]
     lim = {f["key"]: f["default"] for f in out["interlock"]}
     assert lim["rig.interlock.watchdog_steps"] == 5 and lim["rig.interlock.stroke_max_m"] == 0.05
+    of = {f["key"]: f["default"] for f in out["backends"][2]["settings"]}
+    assert of["rig.openfresco.control.current"] == "force" and of["rig.openfresco.daq.v_m"] == "vel"
 
 
-def test_rig_list_table(capsys: pytest.CaptureFixture[str]) -> None:
+@pytest.mark.parametrize("width", [80, 120])
+def test_rig_list_table_shows_every_key_in_full(
+    width: int, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from daemon.commands import console as con
+    from daemon.rig.registry import describe_backends, describe_interlocks
+
+    monkeypatch.setattr(con.console, "width", width)
     assert main(["rig", "list"]) == 0
     out = capsys.readouterr().out
-    for text in ("virtual", "openfresco", "rig.openfresco.data_size", "[rig.interlock]", "(A)"):
+    assert "…" not in out
+    keys = [f["key"] for b in describe_backends() for f in b["settings"]]
+    keys += [f["key"] for f in describe_interlocks()]
+    for key in keys:
+        assert key in out, key
+    for text in ("virtual", "openfresco", "[rig.interlock]", "(A)"):
         assert text in out
 
 
@@ -75,6 +89,6 @@ def test_rig_emulator_serves_and_reports_json() -> None:
     )
     assert proc.returncode == 0, proc.stderr
     first, last = proc.stdout.strip().splitlines()[0], proc.stdout.strip().splitlines()[-1]
-    assert first.startswith("listening on openfresco 127.0.0.1:")
+    assert first.startswith("listening on openfresco tcp 127.0.0.1:")
     rep = json.loads(last)
     assert rep["protocol"] == "openfresco" and rep["sessions"] == 0 and rep["trips"] == 0
