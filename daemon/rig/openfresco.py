@@ -46,6 +46,13 @@ if TYPE_CHECKING:
 __all__ = ["OpenFrescoBridge"]
 
 
+_QUICKACK: int | None = getattr(socket, "TCP_QUICKACK", None)
+"""Linux: acknowledge each answer at once. A server that writes an answer in several pieces
+(or two answers back to back) with Nagle's algorithm on holds each later piece until the
+previous one is acknowledged, and a delayed acknowledgement (40 ms) would hold it past the
+step; the option lasts until the next receive, so it is set after each one."""
+
+
 class _LinkError(Exception):
     """The server cannot be reached or does not answer (configure)."""
 
@@ -126,6 +133,8 @@ class OpenFrescoBridge(RigBackend):
             except TimeoutError:
                 raise _LinkError(f"no TCP connection within {t:g} s") from None
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            if _QUICKACK is not None:
+                sock.setsockopt(socket.IPPROTO_TCP, _QUICKACK, 1)
             sock.settimeout(t)
             sock.sendall(sizes)
             return sock
@@ -388,6 +397,8 @@ class OpenFrescoBridge(RigBackend):
             if not data:
                 self._link_lost(st.step, "the server closed the connection")
                 return False
+            if _QUICKACK is not None:  # acknowledge now: see _QUICKACK
+                sock.setsockopt(socket.IPPROTO_TCP, _QUICKACK, 1)
             buf += data
 
     def _receive_udp(self, sock: socket.socket) -> bool | None:

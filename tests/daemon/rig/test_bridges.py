@@ -21,10 +21,10 @@ import numpy as np
 import pytest
 
 from daemon.config.root import config_from_mapping
+from daemon.lifecycle import ReturnType
 from daemon.log.recorder import Recorder
 from daemon.loop.chain import run_chain
 from daemon.loop.steps import PhysicsBackend
-from daemon.lifecycle import ReturnType
 from daemon.rig.emulator import RigEmulator
 from daemon.rig.interface import RigCommand
 from daemon.rig.registry import create_backend

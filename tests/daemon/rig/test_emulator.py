@@ -288,7 +288,7 @@ def test_default_ports_are_the_backends_defaults() -> None:
     from daemon.rig.emulator import DEFAULT_PORTS
     from daemon.rig.settings import OpenFrescoSettings, UdpSettings
 
-    assert DEFAULT_PORTS == {"udp": UdpSettings().port, "openfresco": OpenFrescoSettings().port}
+    assert {"udp": UdpSettings().port, "openfresco": OpenFrescoSettings().port} == DEFAULT_PORTS
     assert RigEmulator(RthsConfig(), "openfresco")._port == OpenFrescoSettings().port
 
 
