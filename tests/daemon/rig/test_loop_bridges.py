@@ -1,12 +1,16 @@
-"""The whole loop (node processes over Zenoh, the supervisor, the MCAP) with the udp bridge to
+"""The whole loop (node processes over Zenoh, the supervisor, the MCAP) with the bridges to
 ``rths rig-emulator`` in its own process: the measured histories equal the virtual rig's, latency
-and loss are survived and counted, a killed emulator is a fault with every step logged."""
+and loss are survived and counted, a killed emulator is a fault with every step logged; the
+deploy/ examples run clean against the emulator's defaults; a rig that is not there fails at
+once as refused (exit 3); a server gone mid-run and a stopped emulator are told straight in the
+summary (the bridge's own words, "safe stop unconfirmed")."""
 
 from __future__ import annotations
 
 import json
 import re
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -174,3 +178,182 @@ def test_loop_emulator_killed_is_a_fault_with_every_step_logged(tmp_path: Path) 
     detect_ms = (trip[0].mono_ns - kill_ns[0]) / 1e6
     print(f"emulator killed: RIG_WATCHDOG recorded {detect_ms:.1f} ms later")
     assert detect_ms <= 250.0
+
+
+# -- the deploy/ examples, the emulator with its defaults, and the failures a user meets -------
+
+DEPLOY = ROOT / "deploy"
+
+
+def _emulator_defaults(protocol: str) -> subprocess.Popen[str]:
+    """``rths rig-emulator --protocol P`` as the docs say (its default port), its watchdog long:
+    between the last step and the safe stop the loop sends the rig nothing for ~30 ms, and on
+    this shared VM now and then over the emulator's 50 ms, which trips it, rightly."""
+    argv = ["rig-emulator", "--protocol", protocol, "--watchdog-ms", "1000"]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "daemon.cli", *argv],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    assert proc.stdout is not None and proc.stderr is not None
+    line = proc.stdout.readline()
+    if not line.startswith("listening on"):
+        err = proc.stderr.read()
+        proc.wait()
+        if "cannot listen" in err:
+            pytest.skip(f"the default port is busy on this machine: {err.strip()}")
+        raise AssertionError(err)
+    return proc
+
+
+def _deploy_cfg(name: str, **loop: Any) -> RthsConfig:
+    """A deploy/ example, shortened, its miss policy relaxed (this shared VM misses deadlines;
+    these tests are about the rig), everything else as shipped."""
+    from daemon.config.root import load_config
+
+    data = load_config(DEPLOY / name).model_dump(mode="json")
+    data["loop"].update(
+        {"duration_s": 2.0, "abort_consecutive": 100_000, "abort_ratio": 1.0, "hang_steps": None}
+    )
+    data["loop"].update(loop)
+    data["rig"]["interlock"]["watchdog_steps"] = 25
+    return config_from_mapping(data)
+
+
+@pytest.mark.parametrize(
+    ("name", "protocol", "endpoint"),
+    [
+        ("rig-udp.toml", "udp", "udp 127.0.0.1:47800"),
+        ("rig-openfresco.toml", "openfresco", "openfresco tcp 127.0.0.1:8090"),
+    ],
+)
+def test_deploy_example_against_the_emulators_defaults_runs_clean(
+    name: str, protocol: str, endpoint: str, tmp_path: Path
+) -> None:
+    from daemon.loop.report import summary, summary_table
+
+    proc = _emulator_defaults(protocol)
+    try:
+        path = tmp_path / "run.mcap"
+        res = run_loop(_deploy_cfg(name), record=path)
+    finally:
+        _stop(proc)
+    o = res.outcome
+    assert res.exit_code == 0 and o.clean, (o.message, res.child_tails)
+    s = summary(res)
+    assert s["rig"]["backend"] == protocol and s["rig"]["endpoint"] == endpoint
+    assert s["rig"]["safe_stop"]["confirmed"] is True, s["rig"]
+    assert o.manifests["rig"]["endpoint"] == endpoint
+    from rich.console import Console
+
+    console = Console(width=200, record=True)
+    console.print(summary_table(s))
+    text = console.export_text()
+    assert endpoint in text and "safe stop confirmed" in text
+    steps = list(LogReader(path).steps())
+    assert [st.step for st in steps] == list(range(1000))
+    from daemon.log.summary import summarize
+
+    assert summarize(LogReader(path)).rig == {"backend": protocol, "endpoint": endpoint}
+
+
+def _free_port(kind: int) -> int:
+    s = socket.socket(socket.AF_INET, kind)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def test_udp_rig_not_there_fails_at_once_before_any_process_exit_3() -> None:
+    from daemon.rig.registry import RigUnreachableError
+
+    port = _free_port(socket.SOCK_DGRAM)
+    cfg = _cfg(port)
+    t0 = time.monotonic()
+    with pytest.raises(RigUnreachableError) as exc:
+        run_loop(cfg, record=False)
+    assert time.monotonic() - t0 < 2.0
+    assert exc.value.exit_code == 3
+    assert "Connection refused" in str(exc.value) and f"127.0.0.1:{port}" in str(exc.value)
+
+
+def test_openfresco_server_not_there_exit_3_with_the_cause_in_the_summary() -> None:
+    from daemon.loop.report import summary
+
+    port = _free_port(socket.SOCK_STREAM)
+    cfg = _cfg(port, rig={"backend": "openfresco", "openfresco": {"port": port}})
+    t0 = time.monotonic()
+    res = run_loop(cfg, record=False)
+    took = time.monotonic() - t0
+    assert res.exit_code == 3
+    s = summary(res)
+    assert "Connection refused" in (s["cause"] or ""), s
+    assert f"127.0.0.1:{port}" in s["cause"]
+    assert took < 0.5 * cfg.loop.startup_timeout_s  # not a start-up timeout
+
+
+def test_openfresco_server_gone_mid_run_is_a_fault_with_its_cause(tmp_path: Path) -> None:
+    from daemon.loop.report import summary
+
+    argv = ["rig-emulator", "--protocol", "openfresco", "--port", "0", "--watchdog-ms", "1000"]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "daemon.cli", *argv],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    assert proc.stdout is not None
+    port = int(proc.stdout.readline().rsplit(":", 1)[1])
+    killed: list[int] = []
+
+    def progress(done: int, planned: int) -> None:
+        if done >= 250 and not killed:
+            proc.send_signal(signal.SIGKILL)  # the server goes away: the connection closes
+            killed.append(done)
+
+    try:
+        cfg = _cfg(
+            port,
+            loop={"duration_s": 3.0},
+            rig={"backend": "openfresco", "openfresco": {"port": port, "reply_timeout_ms": 1.5}},
+        )
+        res = run_loop(cfg, record=tmp_path / "gone.mcap", progress=progress)
+    finally:
+        _stop(proc)
+    assert killed and res.exit_code == 5, (res.outcome.message, res.child_tails)
+    assert res.outcome.reason.name == "RIG_LINK_LOST"
+    s = summary(res)
+    assert "the server closed the connection" in (s["cause"] or ""), s
+    assert f"127.0.0.1:{port}" in s["cause"]
+    assert s["rig"]["safe_stop"]["confirmed"] is False  # nothing can measure it any more
+
+
+def test_stopped_emulator_gives_safe_stop_unconfirmed_in_the_summary(tmp_path: Path) -> None:
+    from daemon.loop.report import summary
+
+    proc, port = _emulator("--watchdog-ms", "1000")
+    stopped: list[int] = []
+
+    def progress(done: int, planned: int) -> None:
+        if done >= 250 and not stopped:
+            proc.send_signal(signal.SIGSTOP)
+            stopped.append(done)
+
+    try:
+        res = run_loop(
+            _cfg(port, loop={"duration_s": 3.0}), record=tmp_path / "stop.mcap", progress=progress
+        )
+    finally:
+        proc.send_signal(signal.SIGCONT)
+        _stop(proc)
+    assert stopped and res.exit_code == 5, (res.outcome.message, res.child_tails)
+    assert res.outcome.reason.name == "RIG_WATCHDOG"
+    stop = summary(res)["rig"]["safe_stop"]
+    assert stop["confirmed"] is False and "safe stop unconfirmed" in stop["detail"], stop
+    assert "mm" in stop["detail"]  # the last measured state
+    log = (tmp_path / "stop.logs" / "rig.log").read_text()
+    assert "safe stop unconfirmed" in log
