@@ -33,10 +33,9 @@ def _fmt(v: Any) -> str:
 def _settings_table(title: str, fields: list[dict[str, Any]]) -> Table:
     """Key, default, meaning: keys in full (folded, never cut), the meaning wrapped."""
     s = Table(title=escape(title))
-    width = max((len(f["key"]) for f in fields), default=10)
-    s.add_column("key", min_width=width, overflow="fold")
+    s.add_column("key", no_wrap=True, overflow="fold")
     s.add_column("default", justify="right", overflow="fold")
-    s.add_column("meaning (unit)", ratio=1, overflow="fold")
+    s.add_column("meaning (unit)", overflow="fold")
     for f in fields:
         s.add_row(f["key"], escape(_fmt(f["default"])), escape(f["description"]))
     return s
@@ -106,7 +105,7 @@ def _probe_values(backend: Any) -> dict[str, Any]:
             "v_m": rep.v_m,
             "force_n": rep.force,
             "current_a": rep.current,
-            "status": str(ReplyStatus(rep.status)),
+            "status": ReplyStatus(rep.status).name or "OK",
         }
     ans = getattr(backend, "probe_answer", None)
     if ans is None:

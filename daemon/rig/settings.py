@@ -76,7 +76,8 @@ class InterlockLimits(Params):
         0.02,
         gt=0,
         le=10.0,
-        description="... and the coil current the rig reports is at most this (A)",
+        description="safe stop confirmed only while the coil current the rig reports is at "
+        "most this (A)",
     )
     safe_stop_confirm_s: float = Field(
         0.5,
@@ -157,7 +158,7 @@ class OpenFrescoDaq(Params):
     v_m: str = Field(
         "vel",
         description="daq channel of the measured velocity v_m (m/s); none: derived from x_m "
-        "(backward difference)",
+        "(second-order backward difference)",
     )
     force: str = Field("force", description="daq channel of the damper force F (N)")
     current: str = Field(

@@ -43,6 +43,8 @@ def test_rig_list_table_shows_every_key_in_full(
     assert main(["rig", "list"]) == 0
     out = capsys.readouterr().out
     assert "…" not in out
+    rows = [line for line in out.splitlines() if line.startswith("│")]
+    assert rows and all(line.rstrip().endswith("│") for line in rows)  # nothing cropped
     keys = [f["key"] for b in describe_backends() for f in b["settings"]]
     keys += [f["key"] for f in describe_interlocks()]
     for key in keys:
@@ -92,3 +94,23 @@ def test_rig_emulator_serves_and_reports_json() -> None:
     assert first.startswith("listening on openfresco tcp 127.0.0.1:")
     rep = json.loads(last)
     assert rep["protocol"] == "openfresco" and rep["sessions"] == 0 and rep["trips"] == 0
+
+
+def test_rig_check_against_the_emulator_and_with_nothing_there(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from daemon.config.root import RthsConfig
+    from daemon.rig.emulator import RigEmulator
+
+    emu = RigEmulator(RthsConfig(), "udp", port=0)
+    with emu:
+        cfg = tmp_path / "rig.toml"
+        cfg.write_text(f'[rig]\nbackend = "udp"\n[rig.udp]\nport = {emu.address[1]}\n')
+        assert main(["rig", "check", "-c", str(cfg), "--json"]) == 0
+        out = json.loads(capsys.readouterr().out)
+        assert out["endpoint"] == f"udp 127.0.0.1:{emu.address[1]}"
+        assert out["status"] == "SAFE_STATE" and out["x_m"] == 0.0
+        assert emu.stats.probes >= 1 and emu.stats.commands == 0  # nothing moved
+    assert main(["rig", "check", "-c", str(cfg)]) == 3  # the emulator is gone
+    err = " ".join(capsys.readouterr().err.split())  # the console wraps long lines
+    assert "Connection refused" in err and f":{emu._port}" in err
