@@ -104,8 +104,9 @@ def test_rig_check_against_the_emulator_and_with_nothing_there(
 
     emu = RigEmulator(RthsConfig(), "udp", port=0)
     with emu:
+        port = emu.address[1]
         cfg = tmp_path / "rig.toml"
-        cfg.write_text(f'[rig]\nbackend = "udp"\n[rig.udp]\nport = {emu.address[1]}\n')
+        cfg.write_text(f'[rig]\nbackend = "udp"\n[rig.udp]\nport = {port}\n')
         assert main(["rig", "check", "-c", str(cfg), "--json"]) == 0
         out = json.loads(capsys.readouterr().out)
         assert out["endpoint"] == f"udp 127.0.0.1:{emu.address[1]}"
@@ -113,4 +114,4 @@ def test_rig_check_against_the_emulator_and_with_nothing_there(
         assert emu.stats.probes >= 1 and emu.stats.commands == 0  # nothing moved
     assert main(["rig", "check", "-c", str(cfg)]) == 3  # the emulator is gone
     err = " ".join(capsys.readouterr().err.split())  # the console wraps long lines
-    assert "Connection refused" in err and f":{emu._port}" in err
+    assert "Connection refused" in err and f":{port}" in err
