@@ -283,7 +283,7 @@ class OpenFrescoBridge(RigBackend):
                     continue
                 data = data[sent:]
         except (BrokenPipeError, ConnectionResetError) as exc:
-            self._link_lost(step, f"send: {exc.strerror or exc}")
+            self._link_lost(step, f"the server reset the connection ({exc.strerror})")
         except OSError as exc:
             self.error_message = f"openfresco send: {exc.strerror or exc}"
             return False
@@ -389,7 +389,7 @@ class OpenFrescoBridge(RigBackend):
             except BlockingIOError:
                 continue
             except (ConnectionResetError, BrokenPipeError) as exc:
-                self._link_lost(st.step, f"receive: {exc.strerror or exc}")
+                self._link_lost(st.step, f"the server reset the connection ({exc.strerror})")
                 return False
             except OSError as exc:
                 self.error_message = f"openfresco receive: {exc.strerror or exc}"

@@ -268,7 +268,10 @@ def test_openfresco_connection_lost_trips_at_once(bridge_config: Any) -> None:
         rv = _drive(b, 3, k0=20)
         assert ReturnType.DEACTIVATE in rv
         ev = b.drain_events()
-        assert ev[0].reason is Reason.RIG_LINK_LOST and "closed the connection" in ev[0].message
+        # closed, or reset when the server still had unread requests
+        assert ev[0].reason is Reason.RIG_LINK_LOST
+        msg = ev[0].message
+        assert "the server closed the connection" in msg or "the server reset the connection" in msg
         assert f":{emu.address[1]}" in ev[0].message
         b.shutdown()
 
