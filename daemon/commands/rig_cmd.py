@@ -75,9 +75,9 @@ def list_backends(as_json: JsonOption = False) -> None:
 def check_rig(config: ConfigOption = None, as_json: JsonOption = False) -> None:
     """Check that the configured rig answers: connect and probe it, moving nothing.
 
-    udp: PROBE commands (the rig answers with its measurement and changes nothing).
-    openfresco: connect, send the sizes, one getDaqResponse, then DIE (the server sees a
-    client come and go). Exit 3 naming the endpoint and the cause when it does not answer.
+    udp: PROBE commands, which the rig answers with its measurement, changing nothing.
+    openfresco: the sizes, one getDaqResponse, then DIE (the server sees a client come and go).
+    Exit 3, naming the endpoint and the cause, when it does not answer.
     """
     from daemon.rig.registry import check_link
 
@@ -188,10 +188,10 @@ def rig_emulator(
 ) -> None:
     """Play the hardware: the actuator plant and the Dahl damper behind a real socket.
 
-    The physics come from the configuration (controller.actuator, damper, simulation.dt), and
-    so does the GenericTCP channel map (rig.openfresco.control / .daq). Its watchdog arms at
-    the first command of a session. Prints 'listening on PROTOCOL HOST:PORT', serves until
-    Ctrl-C or SIGTERM (or --duration-s), then prints its counts.
+    Physics and the GenericTCP channel map come from the configuration (-c).
+    Its watchdog arms at the first command of a session, not at a connection.
+    Prints 'listening on PROTOCOL HOST:PORT', serves until Ctrl-C or SIGTERM (or
+    --duration-s), then prints its counts.
     """
     from daemon.rig.emulator import RESP_NAMES, RigEmulator
 
