@@ -132,6 +132,8 @@ def _print_summary(s: LogSummary) -> None:
     head.add_row("file", _size(s.file_size) + (f"; chunks: {escape(comp)}" if comp else ""))
     if s.rt:
         head.add_row("RT settings", escape("\n".join(rt_lines(s.rt))))
+    if s.rig:
+        head.add_row("rig", escape(f"{s.rig['backend']} ({s.rig['endpoint']})"))
     if s.config:
         shown = {k: s.config[k] for k in _CONFIG_KEYS if k in s.config}
         shown = shown or dict(list(s.config.items())[:12])

@@ -5,7 +5,8 @@ backend, unstable plant, deadline longer than the period, inf/nan). Here: the ru
 route, the LSTM model folder exists, matches the step and was trained for this train and
 bridge, the supervisor's listen port is free, nodes on other hosts can reach the supervisor, the
 log file can be created and its disk holds the run, the TLS files are valid and the routers
-answer (:func:`daemon.transport.checks.check_transport`).
+answer (:func:`daemon.transport.checks.check_transport`), and a ``udp`` rig run here answers its
+probe (:func:`daemon.rig.registry.check_link`, exit 3).
 
 ``rths run`` and ``rths config check`` both call :func:`preflight`: one definition of what a run
 needs. It starts nothing; it binds the listen port for an instant, creates and removes a probe
@@ -148,6 +149,7 @@ def preflight(
         raise ConfigError(source, errors)
     check_listen_free(cfg.zenoh.listen)
     check_transport(cfg.zenoh, cfg.zenoh.listen)  # TLS files, routers reachable
+    _check_rig(cfg)
     return Preflight(
         steps=n_run,
         route_steps=n_route,
@@ -157,6 +159,16 @@ def preflight(
         log_bytes=need,
         free_bytes=free,
     )
+
+
+def _check_rig(cfg: RthsConfig) -> None:
+    """A ``udp`` rig whose node runs here answers a probe (which moves nothing) before any
+    process starts. A GenericTCP server is not probed here: its session is the one client
+    connection the rig node opens (which fails at once, naming the cause, when refused)."""
+    if cfg.rig.backend == "udp" and "rig" in cfg.loop.spawn:
+        from daemon.rig.registry import check_link
+
+        check_link(cfg)
 
 
 def _check_model(cfg: RthsConfig) -> list[FieldError]:
