@@ -39,7 +39,9 @@ SAMPLES = {
     ),
     MessageType.RIG_OUTPUT: RigOutput(950.0, 1.5, 1.45, 0.98e-3, 0.011, 9.0, 5),
     MessageType.COMMAND: Command(CommandAction.SAFE_STOP, Reason.NODE_VANISHED, 0.5),
-    MessageType.EVENT: Event(NodeId.RIG, Severity.INTERLOCK, Reason.INTERLOCK_STROKE, 0.05),
+    MessageType.EVENT: Event(
+        NodeId.RIG, Severity.INTERLOCK, Reason.INTERLOCK_STROKE, 0.05, "x_m beyond ±50 mm"
+    ),
     MessageType.STATUS: Status(NodeId.CONTROLLER, LifecycleState.ACTIVE, 30_000, 7, 150.0),
 }
 

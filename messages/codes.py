@@ -86,6 +86,8 @@ class Reason(IntEnum):
     """After the safe-stop ramp the rig's measurements did not show neutral with zero current."""
     SAFE_STOP_CONFIRMED = 47
     """The rig's measurements showed neutral with zero current after the safe-stop ramp."""
+    STARTUP_FAILED = 48
+    """A node failed to come up (it exited during start-up: its log says why)."""
     MALFORMED_INPUT = 50
     """Inputs were rejected by a decoder (informational; the run goes on)."""
     RECORDER_ERROR = 60
@@ -118,6 +120,7 @@ REASON_TEXT: dict[Reason, str] = {
     Reason.RIG_UNREACHABLE: "the rig did not answer the link check",
     Reason.SAFE_STOP_UNCONFIRMED: "safe stop unconfirmed by the rig's measurements",
     Reason.SAFE_STOP_CONFIRMED: "safe stop confirmed by the rig's measurements",
+    Reason.STARTUP_FAILED: "a node failed to come up",
     Reason.MALFORMED_INPUT: "malformed input rejected",
     Reason.RECORDER_ERROR: "recorder error",
     Reason.INTERNAL_ERROR: "internal error",

@@ -32,6 +32,7 @@ __all__ = [
     "RigOutput",
     "Status",
     "f64",
+    "text",
     "u32",
     "u64",
 ]
@@ -50,6 +51,12 @@ def u32(doc: str, enum: type[IntEnum] | None = None) -> Any:
 def u64(doc: str) -> Any:
     """A uint64 payload field: a counter or a step index."""
     return field(metadata={"wire": "Q", "unit": "", "doc": doc})
+
+
+def text(doc: str, size: int) -> Any:
+    """A fixed-size UTF-8 text field of ``size`` bytes: shorter text is padded with NUL bytes,
+    longer text cut at a character boundary; invalid UTF-8 is rejected on decode."""
+    return field(metadata={"wire": f"{size}s", "unit": "", "doc": doc, "text": size})
 
 
 class Message:
@@ -155,6 +162,7 @@ class Event(Message):
     severity: Severity = u32("how serious, messages.codes.Severity", Severity)
     reason: Reason = u32("what happened, messages.codes.Reason", Reason)
     value: float = f64("the value that tripped it (units per reason), or 0", "")
+    message: str = text("what happened, in the node's words (a rig's own message)", 200)
 
 
 @_register

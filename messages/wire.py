@@ -125,6 +125,8 @@ class RejectReason(IntEnum):
     """Step index newer than the receiver accepts."""
     INTERNAL = 12
     """An unexpected error inside the decoder (a bug); the input was dropped."""
+    BAD_TEXT = 13
+    """A text field is not valid UTF-8."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -152,6 +154,7 @@ class _Layout:
         "payload",
         "size",
         "struct",
+        "texts",
         "type",
     )
 
@@ -173,6 +176,27 @@ class _Layout:
         self.enums = tuple(
             (i, f.metadata["enum"]) for i, f in enumerate(flds) if f.metadata.get("enum")
         )
+        self.texts = tuple(
+            (i, f.metadata["text"]) for i, f in enumerate(flds) if "text" in f.metadata
+        )
+
+    def values(self, msg: Message) -> tuple[Any, ...]:
+        """The payload values of ``msg``, text fields as their UTF-8 bytes."""
+        vals = self.getter(msg)
+        if not self.texts:
+            return vals  # type: ignore[no-any-return]
+        vals = list(vals)
+        for i, size in self.texts:
+            vals[i] = _utf8(vals[i], size)
+        return tuple(vals)
+
+
+def _utf8(s: str, size: int) -> bytes:
+    """``s`` as UTF-8 in at most ``size`` bytes, cut at a character boundary."""
+    b = str(s).encode("utf-8")
+    if len(b) <= size:
+        return b
+    return b[:size].decode("utf-8", "ignore").encode("utf-8")
 
 
 _LAYOUTS: dict[int, _Layout] = {int(t): _Layout(c) for t, c in MESSAGE_CLASSES.items()}
@@ -206,7 +230,7 @@ def encode(msg: Message, run: str | bytes, step: int, send_ns: int | None = None
         _as_tag(run),
         step,
         time.monotonic_ns() if send_ns is None else send_ns,
-        *lay.getter(msg),
+        *lay.values(msg),
     )
 
 
@@ -227,7 +251,7 @@ class Encoder:
             self.tag,
             step,
             time.monotonic_ns() if send_ns is None else send_ns,
-            *lay.getter(msg),
+            *lay.values(msg),
         )
 
 
@@ -274,6 +298,14 @@ def _decode(
         for name, v in zip(lay.names, vals, strict=True):
             if isinstance(v, float) and v - v != 0.0:
                 return Rejection(RejectReason.NON_FINITE, f"{lay.type.name}.{name} = {v}", step)
+    if lay.texts:
+        vals = list(vals)
+        for i, _ in lay.texts:
+            try:
+                vals[i] = vals[i].rstrip(b"\0").decode("utf-8")
+            except UnicodeDecodeError:
+                name = lay.names[i]
+                return Rejection(RejectReason.BAD_TEXT, f"{lay.type.name}.{name}: not UTF-8", step)
     if lay.enums:
         vals = list(vals)
         for i, enum in lay.enums:

@@ -161,8 +161,12 @@ class LoopNode(ABC):
         return None
 
     def safe_stop_done(self) -> bool:
-        """The node has reached its safe state."""
+        """The node's safe stop is over (reached, or given up: :meth:`safe_stop_problem`)."""
         return True
+
+    def safe_stop_problem(self) -> tuple[Reason, float, str] | None:
+        """After :meth:`safe_stop_done`: why the safe state was not confirmed, or None."""
+        return None
 
     def on_deactivate(self) -> None:  # noqa: B027 - optional hook
         """Leave ACTIVE (steps no longer flow)."""
@@ -270,8 +274,10 @@ class NodeRunner:
         self._cycle_max_ns = 0
         self._next_status = time.monotonic_ns() + self._status_ns
 
-    def _event(self, severity: Severity, reason: Reason, value: float = 0.0) -> None:
-        ev = Event(self.node_id, severity, reason, float(value))
+    def _event(
+        self, severity: Severity, reason: Reason, value: float = 0.0, message: str = ""
+    ) -> None:
+        ev = Event(self.node_id, severity, reason, float(value), message)
         self._event_pub.put(self.encoder.encode(ev, self.steps))
 
     def _rejected(self, rej: Rejection, key: str) -> None:
@@ -662,6 +668,12 @@ class NodeRunner:
                 continue
             if out is not None:
                 pub(enc(out, k))
+            if rc is ReturnType.DEACTIVATE:
+                # the run's end: one more period for the last step's force to come back, then
+                # the rig starts its ramp at once (the supervisor's command comes later)
+                pacer.wait()
+                cmd = self._command(CommandAction.SAFE_STOP, Reason.COMPLETED)
+                self._cmd_pub.put(self.encoder.encode(cmd, k + 1))
             self._after_step(k, rc, slot.woke_ns)
 
     def _on_command_msg(self, cmd: Command) -> None:
@@ -690,7 +702,7 @@ class NodeRunner:
                 self.log.error("on_error failed:\n%s", traceback.format_exc())
         self.exit_code = ExitCode.FAULT
         self.state = LifecycleState.FAULT
-        self._event(Severity.FAULT, reason, value)
+        self._event(Severity.FAULT, reason, value, message)
         self._safe_stop(reason)
 
     def _safe_stop(self, reason: Reason, ramp_s: float | None = None) -> None:
@@ -732,9 +744,18 @@ class NodeRunner:
                     self._exit_after_stop = True
             if not stopped and node.safe_stop_done():
                 stopped = True
-                if self.state is not LifecycleState.FAULT:
+                problem = node.safe_stop_problem()
+                if problem is not None:
+                    why, value, text = problem
+                    self.log.error("safe stop not confirmed (%s): %s", reason.name, text)
+                    self.exit_code = ExitCode.FAULT
+                    self.state = LifecycleState.FAULT
+                    self._event(Severity.FAULT, why, value, text)
+                elif self.state is not LifecycleState.FAULT:
                     self.state = LifecycleState.STOPPED
-                self.log.info("safe stop complete (%s)", reason.name)
+                    self.log.info("safe stop complete (%s)", reason.name)
+                else:
+                    self.log.info("safe stop complete after a fault (%s)", reason.name)
                 self._publish_status()
             if stopped and (self._exit_after_stop or self._supervisor_gone.is_set()):
                 if self._supervisor_gone.is_set() and self.exit_code == ExitCode.OK:

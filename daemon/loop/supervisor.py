@@ -41,7 +41,15 @@ from daemon.log.live import publish_records
 from daemon.loop.policy import MissPolicy
 from daemon.loop.rt import apply_rt, freeze_gc, thaw_gc
 from daemon.transport.session import open_session, set_runtime_env, zenoh_config
-from messages.codes import REASON_TEXT, CommandAction, LifecycleState, NodeId, Reason, Severity
+from messages.codes import (
+    REASON_TEXT,
+    CommandAction,
+    LifecycleState,
+    NodeId,
+    Reason,
+    RigFlags,
+    Severity,
+)
 from messages.definitions import (
     Command,
     ControllerOutput,
@@ -53,7 +61,7 @@ from messages.definitions import (
 )
 from messages.keys import CONTROLLER, LOOP_NODES, NUMERICAL, RIG, SUPERVISOR, Keys
 from messages.records import EventRecord, StatusRecord, StepRecord, step_record
-from messages.wire import Decoded, Decoder, DecodeStats, Encoder
+from messages.wire import Decoded, Decoder, DecodeStats, Encoder, Rejection, RejectReason
 
 if TYPE_CHECKING:
     from daemon.config.root import RthsConfig
@@ -248,6 +256,8 @@ class Supervisor:
         self._start_ns = 0
         self._stopping = False
         """The run has ended (or is ending): the rig's outputs are its safe stop's."""
+        self._unconfirmed: str | None = None
+        """A node's report that its safe stop was not confirmed by the rig's measurements."""
 
     # -- callbacks (Zenoh threads: decode, store, flag; no Zenoh calls) -------------------------
     def _output_cb(self, kind: str) -> Callable[[Any], None]:
@@ -264,7 +274,13 @@ class Supervisor:
             data = sample.payload.to_bytes()
             if self._stopping and kind == RIG:
                 return  # the rig's safe-stop ramp on its own clock: not steps of the run
-            res = dec(data, None, seen[NUMERICAL] + _AHEAD)
+            res = dec(data, None, seen[NUMERICAL] + _AHEAD if kind != RIG else None)
+            if kind == RIG and isinstance(res, Decoded):
+                if res.msg.flags & RigFlags.SAFE_STOP:  # type: ignore[attr-defined]
+                    return  # a safe-stop ramp's output (the clock ended the run): not a step
+                if res.header.step > seen[NUMERICAL] + _AHEAD:
+                    self.stats.add(Rejection(RejectReason.FUTURE_STEP, "ahead of the clock"))
+                    return
             if isinstance(res, Decoded):
                 k = res.header.step
                 if k > seen[kind]:  # the node is alive, late or not (hang detection)
@@ -296,9 +312,11 @@ class Supervisor:
             return
         ev: Event = res.msg  # type: ignore[assignment]
         node = self.keys.node_of(str(sample.key_expr)) or ev.node.name.lower()
-        text = f"{node}: {REASON_TEXT.get(ev.reason, ev.reason.name)}"
+        text = f"{node}: {ev.message or REASON_TEXT.get(ev.reason, ev.reason.name)}"
         self._note(ev.severity, ev.reason, node, text, res.header.step, ev.value)
-        if ev.severity in _FAULT_SEVERITIES:
+        if ev.reason is Reason.SAFE_STOP_UNCONFIRMED:
+            self._unconfirmed = text  # the stop's own fault, judged when the stop is over
+        elif ev.severity in _FAULT_SEVERITIES:
             self._set_fault(ev.reason, node, text)
 
     def _on_status(self, sample: Any) -> None:
@@ -419,7 +437,7 @@ class Supervisor:
                 next_child = now + 0.1
                 dead = self.children_ok()
                 if dead is not None:
-                    out.reason = Reason.STARTUP_TIMEOUT
+                    out.reason = Reason.STARTUP_FAILED
                     out.exit_code = ExitCode.STARTUP_FAILURE
                     out.message = f"startup failed: {dead}"
                     return False
@@ -732,7 +750,13 @@ class Supervisor:
                 and self._states.get(n) not in (LifecycleState.STOPPED, LifecycleState.FAULT)
             }
             time.sleep(0.005)
-        if not waiting:
+        if not waiting and self._unconfirmed is not None:
+            self._note(Severity.FAULT, Reason.SAFE_STOP_UNCONFIRMED, SUPERVISOR, self._unconfirmed)
+            if out.exit_code in (ExitCode.OK, ExitCode.DEGRADED):
+                out.reason, out.exit_code = Reason.SAFE_STOP_UNCONFIRMED, ExitCode.FAULT
+                out.fault_node = RIG
+                out.message = f"{out.message}; then {self._unconfirmed}"
+        elif not waiting:
             out.safe_stop_s = time.monotonic() - t0
             unconfirmed = (
                 f" ({hung} hung: not confirmed by it)" if hung in (CONTROLLER, RIG) else ""

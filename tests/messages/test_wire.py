@@ -47,7 +47,9 @@ SAMPLES = {
     ),
     MessageType.RIG_OUTPUT: RigOutput(950.0, 1.5, 1.45, 0.98e-3, 0.011, 9.0, 0b100101),
     MessageType.COMMAND: Command(CommandAction.SAFE_STOP, Reason.NODE_VANISHED, 0.5),
-    MessageType.EVENT: Event(NodeId.RIG, Severity.INTERLOCK, Reason.INTERLOCK_STROKE, 0.051),
+    MessageType.EVENT: Event(
+        NodeId.RIG, Severity.INTERLOCK, Reason.INTERLOCK_STROKE, 0.051, "x_m = 51 mm beyond ±50 mm"
+    ),
     MessageType.STATUS: Status(NodeId.CONTROLLER, LifecycleState.ACTIVE, 30_000, 7, 150.0),
 }
 
@@ -242,3 +244,17 @@ def test_single_byte_mutations_never_raise(kind: MessageType, data: st.DataObjec
     good[i] = data.draw(st.integers(0, 255))
     res = decode(bytes(good), RUN)
     assert isinstance(res, (Decoded, Rejection))
+
+
+def test_a_text_field_is_utf8_padded_cut_at_a_character_and_checked() -> None:
+    msg = Event(NodeId.RIG, Severity.FAULT, Reason.RIG_LINK_LOST, 0.0, "the server closed it")
+    data = encode(msg, RUN, 3, 1)
+    assert len(data) == message_size(Event)
+    res = decode(data, RUN)
+    assert isinstance(res, Decoded) and res.msg == msg
+    long = Event(NodeId.RIG, Severity.FAULT, Reason.RIG_LINK_LOST, 0.0, "é" * 150)  # 300 bytes
+    cut = decode(encode(long, RUN, 3, 1), RUN)
+    assert isinstance(cut, Decoded) and cut.msg.message == "é" * 100  # type: ignore[attr-defined]
+    bad = bytearray(data)
+    bad[-200] = 0xFF  # the text's first byte: not UTF-8
+    assert _reason(decode(bytes(bad), RUN)) is RejectReason.BAD_TEXT

@@ -113,7 +113,7 @@ def _sample(cls: type[Message]) -> Message:
     if cls is Event:
         from messages.codes import NodeId, Reason
 
-        return Event(NodeId.RIG, Severity.WARNING, Reason.NONE, 0.0)
+        return Event(NodeId.RIG, Severity.WARNING, Reason.NONE, 0.0, "")
     if cls is Status:
         from messages.codes import NodeId
 

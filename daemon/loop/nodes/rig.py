@@ -104,6 +104,12 @@ class RigNode(LoopNode):
     def safe_stop_done(self) -> bool:
         return self.backend.safe_stop_done
 
+    def safe_stop_problem(self) -> tuple[Reason, float, str] | None:
+        if self.backend.safe_stop_confirmed is False:
+            x_m = self.backend.state.x_m
+            return Reason.SAFE_STOP_UNCONFIRMED, x_m, self.backend.safe_stop_detail
+        return None
+
     def on_deactivate(self) -> None:
         log.info("backend %s: %s", self.backend.NAME, json.dumps(self.backend.stats.as_dict()))
         self.backend.deactivate()
