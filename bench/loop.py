@@ -1,34 +1,41 @@
 """Benchmark of the real-time loop: every node a process on this machine, Zenoh on loopback.
 
-One long run at the nominal rate (default 60 s at 500 Hz), then the same loop paced faster
-(500, 750, 1000 Hz by default; the numerics keep their 2 ms step, so a faster rate is the same
-work per step in less wall time) to find the highest rate that holds the miss ratio at or below
-0.1 %. Each run records its MCAP log like ``rths run`` does (the recorder thread is part of the
+``--runs`` runs of ``--duration`` s each (default one of 60 s) at the configuration's own rate
+(real time: 1/dt of its numerical substructure; ``-c deploy/bench-1khz.toml`` is the 1 kHz
+test). Each run records its MCAP log like ``rths run`` does (the recorder thread is part of the
 load) into a temporary folder, deleted afterwards. The deadline policy is set never to abort:
 the point is to count. A run longer than the route lengthens its embankments; with the LSTM
 backend that route is not the one the model learned (``numerical.outside_training`` is set):
 its outputs are then not the physics, its cost per step is the same.
 
-With ``--live`` the main run is done twice more: with the live view (``rths run --live``'s
-Foxglove WebSocket server subscribed to the run's records, and a Foxglove protocol client, in
-a process of its own, subscribed to every topic and counting what it receives), then with
-``record.publish = false`` (nothing put on Zenoh). The JSON's ``live`` holds the three runs'
-latency and misses, the p99 difference with the viewer against without, and the cost of
-publishing itself (no viewer against publish off).
+Before the runs, in the same invocation:
 
-First a bare pacing loop (the supervisor's clock alone, no nodes) measures the machine's own
-floor: on a shared VM the hypervisor's stalls skip slots whatever rths does. Prints per run:
-steps, misses (late steps + skipped slots), whole-step latency p50/p99/p99.9/max (µs, slot
-sent → RigOutput received by the supervisor), the supervisor's wake-up lateness, and each
-hop's median (from the log). ``--json`` prints the same as one JSON object, with the machine's
-load average before and after.
+- the bare clock: the numerical node's pacing alone (no Zenoh, no nodes, no work), the
+  machine's own floor (on a shared VM the hypervisor's stalls skip slots whatever rths does);
+- the transport floor (``bench/transport_floor.py``): the step's ring of three processes doing
+  no work, over Zenoh and over raw UDP, with the same transport and RT settings;
+- the Python around the math (``bench/node_step.py``): each node's whole step without
+  transport.
+
+Prints per run: steps, misses (late steps) and skipped slots, the step latency p50/p99/p99.9/max
+(µs: slot k's start → F_ss(k) at the numerical node, as the deadline judges it), the clock's
+wake-up lateness, and each hop's median (from the log); then the loop's p50 and p99 as a ratio
+to each floor, and the loop's p50 against 2× the UDP floor plus the nodes' compute.
+
+``--load N`` runs everything with N busy processes of normal priority beside it (started here,
+stopped at the end: a lab PC also runs a viewer, a compile, a backup). ``--live`` repeats the
+first run with the live view (``rths run --live``'s Foxglove server and a Foxglove client in a
+process of its own), then with ``record.publish = false``; the JSON's ``live`` holds the three
+runs and the p99 differences. ``--json`` prints one JSON object (``main`` is the first run:
+``main.latency_us.p50/p99/p99_9``, ``main.misses``, ``main.steps``), with the machine's load
+average before and after.
 
 Example::
 
-    python bench/loop.py                       # 60 s at 500 Hz, then the rate search
-    python bench/loop.py --duration 10 --rates 500 --json
-    python bench/loop.py -c deploy/bench.toml  # with SCHED_FIFO, affinity, mlockall
-    python bench/loop.py --duration 60 --rates --live --json  # the live view's cost
+    python bench/loop.py -c deploy/bench.toml --runs 3 --json     # SCHED_FIFO, pinned, 3 × 60 s
+    python bench/loop.py --duration 20                            # the bundled defaults
+    python bench/loop.py -c deploy/bench.toml --load 2            # beside two busy processes
+    python bench/loop.py -c deploy/bench-1khz.toml --duration 20  # 1 kHz
 """
 
 from __future__ import annotations
@@ -38,6 +45,7 @@ import json
 import os
 import platform
 import shutil
+import subprocess
 import sys
 import tempfile
 import time
@@ -55,6 +63,7 @@ from daemon.loop.launcher import LiveView, run_loop  # noqa: E402
 from daemon.loop.report import percentiles, summary  # noqa: E402
 
 HOPS = (
+    "force_latency_us",
     "lat_numerical_us",
     "lat_controller_us",
     "lat_rig_us",
@@ -65,11 +74,11 @@ HOPS = (
 )
 
 
-def bench_config(base: RthsConfig, rate_hz: float, duration_s: float) -> RthsConfig:
-    """``base`` paced at ``rate_hz`` for ``duration_s`` of wall time, never aborting."""
+def bench_config(base: RthsConfig, duration_s: float) -> RthsConfig:
+    """``base`` at its own rate for ``duration_s`` of wall time, never aborting."""
     data = base.model_dump(mode="json")
     dt = base.step_dt
-    steps = round(duration_s * rate_hz)
+    steps = round(duration_s / base.tick_period)
     sim_s = steps * dt
     # a route long enough for the run: lengthen the embankments around the bridge
     v = base.simulation.speed
@@ -83,11 +92,10 @@ def bench_config(base: RthsConfig, rate_hz: float, duration_s: float) -> RthsCon
         # not the physics, but its per-step cost, which is all this benchmark measures, is
         data["numerical"]["outside_training"] = True
     data["loop"].update(
-        rate_hz=rate_hz,
-        deadline_s=None,
         duration_s=sim_s,
-        abort_consecutive=10**9,
+        abort_consecutive=1_000_000,
         abort_ratio=1.0,
+        miss_budget=1.0,
     )
     return config_from_mapping(data, "bench")
 
@@ -138,7 +146,6 @@ def one_run(cfg: RthsConfig, keep: Path | None, live: bool = False) -> dict[str,
             "message": s["message"],
             "steps": st["ticked"],
             "misses": st["misses"],
-            "late_steps": st["misses"] - st["skipped_slots"],
             "skipped_slots": st["skipped_slots"],
             "miss_ratio": st["miss_ratio"],
             "max_consecutive_misses": st["max_consecutive_misses"],
@@ -172,9 +179,9 @@ def _viewer_counts(client: Any) -> dict[str, Any]:
 
 
 def bare_clock(cfg: RthsConfig, seconds: float) -> dict[str, Any]:
-    """The machine's own floor: the supervisor's pacing alone (no Zenoh, no nodes, no work).
+    """The machine's own floor: the clock's pacing alone (no Zenoh, no nodes, no work).
 
-    The same :class:`Pacer` and RT settings as the supervisor, for ``seconds``: how late it
+    The same :class:`Pacer` and RT settings as the numerical node, for ``seconds``: how late it
     wakes and how many slots it skips with nothing else of ours running.
     """
     from daemon.loop.pacing import Pacer
@@ -184,7 +191,7 @@ def bare_clock(cfg: RthsConfig, seconds: float) -> dict[str, Any]:
     pacer = Pacer(period, round(cfg.loop.spin_us * 1e3))
     n = round(seconds / cfg.tick_period)
     late = np.empty(n)
-    apply_rt(cfg.rt, "supervisor")
+    apply_rt(cfg.rt, "numerical")
     freeze_gc(cfg.rt)
     skipped = 0
     try:
@@ -209,115 +216,167 @@ def _fmt(v: float | None) -> str:
 
 def _line(r: dict[str, Any]) -> str:
     lat, hop = r["latency_us"], r["hops_us"]
-    med = "/".join(_fmt(hop.get(h, {}).get("p50")) for h in HOPS[:4])
+    med = "/".join(_fmt(hop.get(h, {}).get("p50")) for h in HOPS[1:5])
     return (
         f"{r['rate_hz']:6.0f} Hz  {r['steps']:7,d} steps  misses {r['misses']:6,d} "
-        f"({r['miss_ratio']:.3%}; {r['skipped_slots']} skipped)  latency µs p50 "
+        f"+ {r['skipped_slots']} skipped ({r['miss_ratio']:.3%})  latency µs p50 "
         f"{_fmt(lat['p50'])} p99 {_fmt(lat['p99'])} p99.9 {_fmt(lat['p99_9'])} max "
         f"{_fmt(lat['max'])}  wake p99 {_fmt(r['wake_late_us']['p99'])}  hops p50 {med}"
     )
 
 
+def busy(n: int) -> list[subprocess.Popen[bytes]]:
+    """``n`` busy processes of normal priority (a viewer, a compile, a backup on a lab PC)."""
+    return [
+        subprocess.Popen([sys.executable, "-c", "while True: pass"], start_new_session=True)
+        for _ in range(n)
+    ]
+
+
+def _ratio(a: float | None, b: float | None) -> float | None:
+    return None if a is None or not b else round(a / b, 3)
+
+
+def _floor_ratios(
+    run: dict[str, Any], floors: dict[str, Any], compute: dict[str, Any]
+) -> dict[str, Any]:
+    lat = run["latency_us"]
+    out: dict[str, Any] = {}
+    for name, f in floors.items():
+        out[name] = {
+            "p50": _ratio(lat["p50"], f["p50_us"]),
+            "p99": _ratio(lat["p99"], f["p99_us"]),
+        }
+    udp = floors.get("udp")
+    if udp is not None and compute:
+        bound = 2 * udp["p50_us"] + compute["p50_us"]
+        out["goal_p50_us"] = round(bound, 1)
+        out["p50_within_goal"] = lat["p50"] is not None and lat["p50"] <= bound
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("-c", "--config", type=Path, help="TOML config (default: bundled)")
-    ap.add_argument("--duration", type=float, default=60.0, help="main run, wall s (60)")
-    ap.add_argument("--rate", type=float, default=500.0, help="main run rate, Hz (500)")
-    ap.add_argument(
-        "--rates",
-        type=float,
-        nargs="*",
-        default=[500.0, 750.0, 1000.0],
-        help="rates of the search, Hz, in increasing order (500 750 1000)",
-    )
-    ap.add_argument("--search-duration", type=float, default=20.0, help="each search run, s")
-    ap.add_argument("--max-miss-ratio", type=float, default=0.001, help="held ratio (0.001)")
-    ap.add_argument("--keep", type=Path, help="copy the main run's MCAP log here")
+    ap.add_argument("--duration", type=float, default=60.0, help="each run, wall s (60)")
+    ap.add_argument("--runs", type=int, default=1, help="consecutive runs (1)")
+    ap.add_argument("--keep", type=Path, help="copy the first run's MCAP log here")
     ap.add_argument(
         "--baseline", type=float, default=10.0, help="bare pacing loop first, s (10; 0: none)"
     )
     ap.add_argument(
+        "--floor", type=float, default=10.0, help="each transport floor ring, s (10; 0: none)"
+    )
+    ap.add_argument("--load", type=int, default=0, help="busy processes beside it all (0)")
+    ap.add_argument(
         "--live",
         action="store_true",
-        help="run the main run again with the live view (server + a subscribed client)",
+        help="run the first run again with the live view (server + a subscribed client)",
     )
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
     base = load_config(args.config)
     load0 = os.getloadavg()
     t0 = time.time()
+    hogs = busy(args.load)
+    try:
+        out = _bench(args, base)
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()
+    out["machine"] = {
+        "host": platform.node(),
+        "cpus": os.cpu_count(),
+        "python": platform.python_version(),
+        "load_avg_before": load0,
+        "load_avg_after": os.getloadavg(),
+        "busy_processes": args.load,
+    }
+    out["wall_s"] = time.time() - t0
+    if args.json:
+        print(json.dumps(out, indent=2, default=str))
+    else:
+        m = out["machine"]
+        print(
+            f"load average {m['load_avg_before'][0]:.2f} → {m['load_avg_after'][0]:.2f} on "
+            f"{m['cpus']} CPUs, {args.load} busy process(es) beside"
+        )
+    return 0
+
+
+def _bench(args: argparse.Namespace, base: RthsConfig) -> dict[str, Any]:
+    from node_step import run as node_step_run
+    from transport_floor import floors as transport_floors
+
+    cfg = bench_config(base, args.duration)
+    say = (lambda line: None) if args.json else (lambda line: print(line, flush=True))
     floor = None
     if args.baseline > 0:
-        floor = bare_clock(bench_config(base, args.rate, args.baseline), args.baseline)
-        if not args.json:
-            w = floor["wake_late_us"]
-            print(
-                f"bare clock ({args.baseline:g} s, no nodes): {floor['skipped_slots']} of "
-                f"{floor['slots']:,} slots skipped ({floor['skip_ratio']:.3%}); wake-up "
-                f"lateness µs p50 {_fmt(w['p50'])} p99 {_fmt(w['p99'])} max {_fmt(w['max'])}",
-                flush=True,
+        floor = bare_clock(cfg, args.baseline)
+        w = floor["wake_late_us"]
+        say(
+            f"bare clock ({args.baseline:g} s, no nodes): {floor['skipped_slots']} of "
+            f"{floor['slots']:,} slots skipped ({floor['skip_ratio']:.3%}); wake-up "
+            f"lateness µs p50 {_fmt(w['p50'])} p99 {_fmt(w['p99'])} max {_fmt(w['max'])}"
+        )
+    floors: dict[str, Any] = {}
+    if args.floor > 0:
+        floors = transport_floors(base, args.floor, ["zenoh", "udp"])
+        for name, f in floors.items():
+            say(
+                f"floor {name:5s} ring of 3: p50 {f['p50_us']:.0f} µs  p99 {f['p99_us']:.0f}  "
+                f"p99.9 {f['p99_9_us']:.0f}  max {f['max_us']:.0f}"
             )
-    main_run = one_run(bench_config(base, args.rate, args.duration), args.keep)
-    if not args.json:
-        print("main  " + _line(main_run), flush=True)
+    compute = node_step_run(args.config, 3000, None)["total"]
+    say(f"nodes' compute (decode, step, encode), all three: p50 {compute['p50_us']:.0f} µs")
+    runs = []
+    for i in range(args.runs):
+        r = one_run(cfg, args.keep if i == 0 else None)
+        r["floor_ratio"] = _floor_ratios(r, floors, compute)
+        runs.append(r)
+        say(f"run {i + 1} " + _line(r))
+        fr = r["floor_ratio"]
+        if floors:
+            say(
+                "      ratio to the floor p50/p99: "
+                + ", ".join(f"{n} {fr[n]['p50']}/{fr[n]['p99']}" for n in floors)
+                + (
+                    f"; goal p50 ≤ {fr['goal_p50_us']:.0f} µs: {fr['p50_within_goal']}"
+                    if "goal_p50_us" in fr
+                    else ""
+                )
+            )
     live = None
     if args.live:
-        cfg = bench_config(base, args.rate, args.duration)
         with_live = one_run(cfg, None, live=True)
         data = cfg.model_dump(mode="json")
         data["record"]["publish"] = False
         unpublished = one_run(config_from_mapping(data, "bench, record.publish = false"), None)
         keys = ("steps", "misses", "latency_us")
-        p99 = [r["latency_us"]["p99"] for r in (main_run, with_live, unpublished)]
+        first = runs[0]
+        p99 = [r["latency_us"]["p99"] for r in (first, with_live, unpublished)]
         live = {
-            "without": {k: main_run[k] for k in keys},
+            "without": {k: first[k] for k in keys},
             "with": {k: with_live[k] for k in (*keys, "live")},
             "unpublished": {k: unpublished[k] for k in keys},
             "p99_difference_us": None if None in p99[:2] else p99[1] - p99[0],
             "p99_publish_cost_us": None if None in p99[::2] else p99[0] - p99[2],
         }
-        if not args.json:
-            got = with_live["live"]["client_received"].get("/rths/step", 0)
-            print(f"live  {_line(with_live)}  (viewer got {got:,} steps)", flush=True)
-            print(f"nopub {_line(unpublished)}  (record.publish = false)", flush=True)
-    search = []
-    best = None
-    for rate in args.rates:
-        r = one_run(bench_config(base, rate, args.search_duration), None)
-        search.append(r)
-        if not args.json:
-            print("rate  " + _line(r), flush=True)
-        if r["miss_ratio"] <= args.max_miss_ratio and r["exit_code"] == 0:
-            best = rate
-        else:
-            break
-    out = {
-        "machine": {
-            "host": platform.node(),
-            "cpus": os.cpu_count(),
-            "python": platform.python_version(),
-            "load_avg_before": load0,
-            "load_avg_after": os.getloadavg(),
-        },
+        got = with_live["live"]["client_received"].get("/rths/step", 0)
+        say(f"live  {_line(with_live)}  (viewer got {got:,} steps)")
+        say(f"nopub {_line(unpublished)}  (record.publish = false)")
+    return {
         "config": str(args.config) if args.config else "bundled defaults",
         "numerical_backend": base.numerical.backend,
+        "rate_hz": 1.0 / base.tick_period,
         "bare_clock": floor,
-        "main": main_run,
-        "search": search,
+        "transport_floor": floors,
+        "compute_us": compute,
+        "main": runs[0],
+        "runs": runs,
         "live": live,
-        "max_rate_hz_within_miss_ratio": best,
-        "max_miss_ratio": args.max_miss_ratio,
-        "wall_s": time.time() - t0,
     }
-    if args.json:
-        print(json.dumps(out, indent=2, default=str))
-    else:
-        print(
-            f"highest rate holding ≤ {args.max_miss_ratio:.1%} misses: "
-            f"{'none of those tried' if best is None else f'{best:g} Hz'}; load average "
-            f"{load0[0]:.2f} → {out['machine']['load_avg_after'][0]:.2f} on {os.cpu_count()} CPUs"
-        )
-    return 0
 
 
 if __name__ == "__main__":

@@ -578,7 +578,8 @@ class Supervisor:
             )
             if not (ready or force or now > self._reference_ns(run, j) + run.horizon_ns):
                 break
-            reason = reason or self._close(run, j)
+            verdict = self._close(run, j)  # always: the step is recorded whatever came first
+            reason = reason or verdict
         return reason
 
     def _reference_ns(self, run: _RunState, j: int) -> int:
@@ -605,7 +606,8 @@ class Supervisor:
             run.wake_us[j] = m.wake_late_us
             run.skipped += m.skipped
             for _ in range(m.skipped):
-                verdict = verdict or run.policy.record(True)
+                v = run.policy.record(True)
+                verdict = verdict or v
             slot_ns = m.slot_ns
         else:
             slot_ns = run.last_slot_ns + run.period_ns
@@ -626,7 +628,8 @@ class Supervisor:
             run.on_time += 1
         else:
             run.misses += 1
-        verdict = verdict or run.policy.record(miss)
+        v = run.policy.record(miss)
+        verdict = verdict or v
         lat = (
             force_us
             if force_us is not None
