@@ -144,12 +144,14 @@ def _print_summary(s: LogSummary) -> None:
         steps += f"  (k = {s.first_step} … {s.last_step}"
         steps += f", {s.missing_steps} missing)" if s.missing_steps else ")"
     head.add_row("steps", steps)
-    misses = f"{s.deadline_misses}"
+    misses = f"{s.deadline_misses} + {s.skipped_slots} skipped slot(s)"
     if s.miss_steps:
         shown_steps = ", ".join(map(str, s.miss_steps[:10]))
         more = " …" if s.deadline_misses > 10 else ""
         misses += f"  at steps {shown_steps}{more}; {s.held_steps} held"
     head.add_row("deadline misses", misses)
+    if s.steps_with_missing:
+        head.add_row("outputs", f"{s.steps_with_missing} step(s) lack a node's output (missing)")
     if s.ats:
         a = s.ats
         head.add_row(
@@ -157,7 +159,8 @@ def _print_summary(s: LogSummary) -> None:
             f"a0 = {_fmt(a['a0'])}, a1 = {_fmt(a['a1'])} s, a2 = {_fmt(a['a2'])} s²"
             f"  (step {a['step']})",
         )
-    outcome = "[red]aborted[/]" if s.aborted else "[green]clean[/]"
+    color = {"clean": "green", "degraded": "yellow"}.get(s.verdict, "red")
+    outcome = f"[{color}]{escape(s.verdict)}[/]"
     head.add_row("outcome", f"{outcome}: {escape(s.reason) or '–'}")
     console.print(head)
 

@@ -24,13 +24,15 @@ _LINEAR_US = 100_000
 _LOG_STEP = math.log(1.01)
 
 HOPS: dict[str, str] = {
-    "step": "lat_step_us",
+    "step": "force_latency_us",
     "numerical": "lat_numerical_us",
     "controller": "lat_controller_us",
     "rig": "lat_rig_us",
     "return": "lat_return_us",
 }
-"""Latency name in a summary → StepRecord field (µs)."""
+"""Latency name in a summary → StepRecord field (µs). A step's latency is the deadline's:
+slot k's start → F_ss(k) at the numerical node; a step whose force came late has none there,
+and its supervisor-side ``lat_step_us`` stands in, as in ``rths run``'s summary."""
 COMPUTE: dict[str, str] = {
     "numerical": "compute_numerical_us",
     "controller": "compute_controller_us",
@@ -132,6 +134,11 @@ class LogSummary:
     missing_steps: int = 0
     duration_s: float = 0.0
     deadline_misses: int = 0
+    """Steps whose force missed its deadline (``deadline_miss``), as ``rths run`` counts."""
+    skipped_slots: int = 0
+    """Clock slots that passed without a step (the records' ``skipped_slots``)."""
+    steps_with_missing: int = 0
+    """Steps some node's output never reached the supervisor for (``missing``)."""
     miss_steps: list[int] = field(default_factory=list)
     held_steps: int = 0
     latency_us: dict[str, Any] = field(default_factory=dict)
@@ -143,6 +150,8 @@ class LogSummary:
     events_by_severity: dict[str, int] = field(default_factory=dict)
     rejected_inputs: dict[str, dict[str, Any]] = field(default_factory=dict)
     result: dict[str, str] | None = None
+    verdict: str = ""
+    """``clean``, ``degraded`` or the reason the run ended (from the log's result)."""
     aborted: bool = True
     reason: str = ""
     truncation: Truncation | None = None
@@ -189,6 +198,17 @@ def _rig(cfg: Any) -> dict[str, str] | None:
     else:
         endpoint = "in process"
     return {"backend": backend, "endpoint": endpoint}
+
+
+def _verdict(result: dict[str, str]) -> str:
+    """The run's verdict from its result metadata (logs before the verdict was written say
+    ``clean`` or ``aborted``)."""
+    if result.get("verdict"):
+        return result["verdict"]
+    reason = result.get("reason", "")
+    if "clean" in result:
+        return "clean" if _truthy(result["clean"]) else reason
+    return reason if _truthy(result.get("aborted")) else "clean"
 
 
 def _truthy(s: str | None) -> bool:
@@ -258,6 +278,9 @@ def summarize(reader: LogReader, progress: Callable[[int, int], None] | None = N
             t = d["t"]
             first_t = t if first_t is None else first_t
             last_t = t
+            summary.skipped_slots += d.get("skipped_slots") or 0
+            if d.get("missing"):
+                summary.steps_with_missing += 1
             if d["deadline_miss"]:
                 summary.deadline_misses += 1
                 if len(summary.miss_steps) < _MAX_LISTED:
@@ -266,6 +289,8 @@ def summarize(reader: LogReader, progress: Callable[[int, int], None] | None = N
                 summary.held_steps += 1
             for name, key in HOPS.items():
                 v = d.get(key)
+                if v is None and name == "step":
+                    v = d.get("lat_step_us")
                 if v is not None:
                     hist[name].add(v)
             for name, key in COMPUTE.items():
@@ -318,8 +343,9 @@ def summarize(reader: LogReader, progress: Callable[[int, int], None] | None = N
     summary.result = reader.result
     summary.rt = reader.metadata.get(META_RT, {})
     if summary.result is not None:
-        summary.aborted = _truthy(summary.result.get("aborted"))
         summary.reason = summary.result.get("reason", "")
+        summary.verdict = _verdict(summary.result)
+        summary.aborted = summary.verdict not in ("clean", "degraded")
     else:
         faults = [e for e in summary.events if e.get("severity") in ("FAULT", "INTERLOCK")]
         last = f"; last fault: {faults[-1].get('reason')}" if faults else ""
@@ -327,5 +353,6 @@ def summarize(reader: LogReader, progress: Callable[[int, int], None] | None = N
             f" (cut at byte {reader.truncation.offset})" if reader.truncation is not None else ""
         )
         summary.aborted = True
+        summary.verdict = "aborted"
         summary.reason = f"log has no result: the run did not finish its log{where}{last}"
     return summary

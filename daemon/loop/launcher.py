@@ -28,7 +28,7 @@ from typing import IO, TYPE_CHECKING, Any
 from daemon.errors import ExitCode, InputError
 from daemon.loop.preflight import preflight, record_path_for
 from daemon.loop.rt import keep_awake
-from daemon.loop.supervisor import RunOutcome, StopFlags, Supervisor
+from daemon.loop.supervisor import RunOutcome, StopFlags, Supervisor, verdict
 from daemon.transport.session import resolve_listen
 from messages.codes import Reason
 from messages.keys import SUPERVISOR, new_run_id, validate_run_id
@@ -353,9 +353,12 @@ def _result_meta(outcome: RunOutcome, codes: dict[str, int | None]) -> dict[str,
         "reason": outcome.reason.name,
         "exit_code": int(outcome.exit_code),
         "clean": outcome.clean,
+        "verdict": verdict(outcome),
         "message": outcome.message,
         "steps_ticked": outcome.steps_ticked,
         "misses": outcome.misses,
         "skipped_slots": outcome.skipped_slots,
+        "miss_ratio": outcome.miss_ratio,
+        "miss_budget": outcome.miss_budget,
         "node_exit_codes": codes,
     }

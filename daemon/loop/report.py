@@ -8,6 +8,7 @@ import numpy as np
 from rich.markup import escape
 from rich.table import Table
 
+from daemon.loop.supervisor import verdict
 from daemon.rig.report import endpoint_of, read_report
 
 if TYPE_CHECKING:
@@ -75,7 +76,7 @@ def summary(res: RunResult) -> dict[str, Any]:
     return {
         "run_id": o.run_id,
         "clean": o.clean,
-        "verdict": _verdict(res),
+        "verdict": verdict(res.outcome),
         "exit_code": res.exit_code,
         "reason": o.reason.name,
         "message": o.message,
@@ -112,14 +113,6 @@ def summary(res: RunResult) -> dict[str, Any]:
         "logs_dir": str(res.logs_dir),
         "recorder": None if res.recorder is None else res.recorder.as_dict(),
     }
-
-
-def _verdict(res: RunResult) -> str:
-    """``clean``, ``degraded`` (completed beyond the miss budget) or the reason it ended."""
-    o = res.outcome
-    if not o.completed:
-        return o.reason.name
-    return "clean" if res.exit_code == 0 else "degraded"
 
 
 def _us(v: float | None) -> str:

@@ -67,7 +67,7 @@ if TYPE_CHECKING:
     from daemon.config.root import RthsConfig
     from daemon.log.recorder import Recorder
 
-__all__ = ["Peaks", "RunOutcome", "StopFlags", "Supervisor"]
+__all__ = ["Peaks", "RunOutcome", "StopFlags", "Supervisor", "verdict"]
 
 _ABORT_REASONS = (Reason.DEADLINE_CONSECUTIVE, Reason.DEADLINE_RATIO)
 _FAULT_SEVERITIES = (Severity.FAULT, Severity.INTERLOCK)
@@ -144,6 +144,13 @@ class RunOutcome:
     def clean(self) -> bool:
         """Completed within the miss budget (``loop.miss_budget``)."""
         return self.completed and self.exit_code == ExitCode.OK
+
+
+def verdict(out: RunOutcome) -> str:
+    """``clean``, ``degraded`` (completed beyond the miss budget), or the reason the run ended."""
+    if not out.completed:
+        return out.reason.name
+    return "clean" if out.exit_code == ExitCode.OK else "degraded"
 
 
 _PEAK_NAMES = ("u_ss", "a_body", "v_body", "v_bogie", "x_m", "u_c", "f_ss", "current")
