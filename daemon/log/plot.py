@@ -69,7 +69,9 @@ _SERIES = (
 )  # fmt: skip
 """Time series kept; ``track_err`` = x_m − u_ss, formed per step before decimation."""
 _LOOPS = ("x_m", "stroke_velocity", "f_ss")
-_FIELDS = ("t", *_SERIES[:-1], "stroke_velocity", "lat_step_us", "deadline_miss")
+_FIELDS = (
+    "t", *_SERIES[:-1], "stroke_velocity", "force_latency_us", "lat_step_us", "deadline_miss",
+)  # fmt: skip
 
 
 class MinMaxDecimator:
@@ -329,7 +331,10 @@ def plot_log(
         tail_n += lv.shape[0]
         while tail_n - tail[0].shape[0] >= LOOP_WINDOW:
             tail_n -= tail.popleft().shape[0]
-        lat.add(v[:, _FIELDS.index("lat_step_us")])
+        # the deadline's latency (F_ss at the numerical node); where the force came late, the
+        # supervisor's arrival (as rths run and rths inspect count it)
+        force = v[:, _FIELDS.index("force_latency_us")]
+        lat.add(np.where(np.isnan(force), v[:, _FIELDS.index("lat_step_us")], force))
         misses += int(np.nansum(v[:, _FIELDS.index("deadline_miss")]))
     if series.count == 0 or t_first is None or t_last is None:
         raise InputError(f"{reader.path}: no step records in the selection: nothing to plot")
