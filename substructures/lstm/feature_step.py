@@ -5,6 +5,10 @@ time and must form the network's features exactly as training formed them over w
 sequences: the irregularity as Δr(k) (or r(k)), the same quantity ``d`` steps earlier for
 each rail delay (the other wheelsets, 0 — or r(0) for the level — before the start), and the
 step index k.
+
+The step is the compiled kernel :func:`~substructures.lstm.kernels.feature_step`;
+:class:`FeatureStepper` holds its arrays. The stateful predictor's kernel calls the same
+kernel inside its own step with a stepper's arrays.
 """
 
 from __future__ import annotations
@@ -12,6 +16,13 @@ from __future__ import annotations
 import numpy as np
 
 from substructures.lstm.architecture import LstmArchitecture
+from substructures.lstm.kernels import (
+    I_INCREMENT,
+    I_POS,
+    I_STARTED,
+    I_STEP_SLOT,
+    feature_step,
+)
 
 __all__ = ["FeatureStepper"]
 
@@ -23,52 +34,37 @@ class FeatureStepper:
     ----------
     architecture : LstmArchitecture
         Says which features (``irregularity_input``, ``rail_delays``, ``step_input``).
-    out : ndarray, shape (architecture.input_size,)
+    out : ndarray, float64, shape (architecture.input_size,)
         Where :meth:`step` writes; a view the caller keeps (e.g. part of a larger buffer).
     """
 
     def __init__(self, architecture: LstmArchitecture, out: np.ndarray) -> None:
-        if out.shape != (architecture.input_size,):
-            raise ValueError(f"feature buffer must have shape ({architecture.input_size},)")
-        self._out = out
-        self._increment = architecture.irregularity_input == "increment"
+        if out.shape != (architecture.input_size,) or out.dtype != np.float64:
+            raise ValueError(f"feature buffer must be float64, shape ({architecture.input_size},)")
+        self.out = out
         delays = tuple(architecture.rail_delays)
-        self._n_delays = len(delays)
-        m = (max(delays) + 1) if delays else 1
-        self._ring = np.zeros(m)
-        # every index a Python int made once here: reading them never allocates
-        self._taps = [np.array([(p - d) % m for d in delays], dtype=np.intp) for p in range(m)]
-        self._next = [(p + 1) % m for p in range(m)]
-        self._delayed = out[2 : 2 + self._n_delays]
-        self._step_slot = 2 + self._n_delays if architecture.step_input else -1
+        self.delays = np.array(delays, dtype=np.int64)
+        """Rail delays (steps)."""
+        self.ring = np.zeros((max(delays) + 1) if delays else 1)
+        """The irregularity feature of the last ``max(delays) + 1`` steps."""
+        self.istate = np.zeros(4, dtype=np.int64)
+        """Integer state (:data:`~substructures.lstm.kernels.I_INCREMENT` …)."""
+        self.istate[I_INCREMENT] = architecture.irregularity_input == "increment"
+        self.istate[I_STEP_SLOT] = 2 + len(delays) if architecture.step_input else -1
+        self.fstate = np.zeros(2)
+        """Float state: r(k−1) (m), the step index k."""
         self.reset()
 
     def reset(self) -> None:
         """Start a new test: no previous r, empty history, step 0."""
-        self._r_prev: float | None = None
-        self._ring.fill(0.0)
-        self._pos = 0
-        self._k = 0.0  # a float: an int above 256 would be a new object every step
+        self.ring.fill(0.0)
+        self.istate[I_STARTED] = 0
+        self.istate[I_POS] = 0
+        self.fstate.fill(0.0)
 
     def step(self, f_ss: float, irregularity: float) -> None:
         """Write the features of the step with inputs F_ss(k−1) (N) and r(k) (m)."""
-        out = self._out
-        out[0] = f_ss
-        prev = self._r_prev
-        self._r_prev = irregularity
-        if self._increment:
-            r_feat = irregularity - prev if prev is not None else 0.0
-        else:
-            r_feat = irregularity
-            if prev is None:  # the rail before the start is taken at the level r(0)
-                self._ring.fill(irregularity)
-        out[1] = r_feat
-        if self._n_delays:
-            pos = self._pos
-            self._ring[pos] = r_feat
-            # the method, mode "clip": np.take() or mode "raise" allocate (wrapper, buffering)
-            self._ring.take(self._taps[pos], out=self._delayed, mode="clip")
-            self._pos = self._next[pos]
-        if self._step_slot >= 0:
-            out[self._step_slot] = self._k
-            self._k += 1.0
+        feature_step(
+            float(f_ss), float(irregularity), self.delays, self.ring, self.istate, self.fstate,
+            self.out,
+        )  # fmt: skip

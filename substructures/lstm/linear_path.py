@@ -30,6 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import lfilter
 
+from substructures.lstm.kernels import linear_path_step
+
 __all__ = [
     "LINEAR_TENSORS",
     "LinearPath",
@@ -225,60 +227,39 @@ def fit_linear_path(
 class LinearPathStepper:
     """The linear path one step at a time, allocation-free, on a caller's feature buffer.
 
+    The step is the compiled kernel :func:`~substructures.lstm.kernels.linear_path_step`;
+    the stepper holds its arrays (the stateful predictor's kernel calls the same kernel with
+    them).
+
     Parameters
     ----------
     path : LinearPath
         The fitted path.
-    x : ndarray, shape (path.n_inputs,)
+    x : ndarray, float64, shape (path.n_inputs,)
         The raw features of the current step; the caller writes it before each :meth:`step`.
     """
 
     def __init__(self, path: LinearPath, x: np.ndarray) -> None:
-        if x.shape != (path.n_inputs,):
-            raise ValueError(f"feature buffer must have shape ({path.n_inputs},)")
-        n_in, n_p = path.n_inputs, path.poles.size
-        self._x = x
-        self._phi = np.zeros(n_in * (1 + 2 * n_p))
-        self._phi_x = self._phi[:n_in]
-        self._re = self._phi[n_in : n_in + n_p * n_in].reshape(n_p, n_in)
-        self._im = self._phi[n_in + n_p * n_in :].reshape(n_p, n_in)
-        # full (P, n_in) copies: a broadcast operand makes the ufunc allocate an iterator buffer
-        self._pr = np.ascontiguousarray(np.repeat(path.poles.real[:, None], n_in, axis=1))
-        self._pi = np.ascontiguousarray(np.repeat(path.poles.imag[:, None], n_in, axis=1))
-        self._x_rows = np.zeros((n_p, n_in))
-        self._t1 = np.empty((n_p, n_in))
-        self._t2 = np.empty((n_p, n_in))
-        self._w = np.ascontiguousarray(path.weight.T)  # (n_out, rows)
-        self._template = [np.ascontiguousarray(row) for row in path.template]
-        last = len(self._template) - 1
-        # the next row's index, as ints made here once (an int above 256 made per step allocates)
-        self._next = [min(k + 1, last) for k in range(last + 1)]
-        self._y = np.zeros(path.n_outputs)
+        if x.shape != (path.n_inputs,) or x.dtype != np.float64:
+            raise ValueError(f"feature buffer must be float64, shape ({path.n_inputs},)")
+        self.x = x
+        self.poles = np.ascontiguousarray(np.stack([path.poles.real, path.poles.imag], axis=1))
+        """(P, 2): [Re p, Im p]."""
+        self.weight = np.ascontiguousarray(path.weight)
+        self.template = np.ascontiguousarray(path.template)
+        self.phi = np.zeros(path.weight.shape[0])
+        """The regressors ``[x, Re s, Im s]`` of the last step."""
+        self.row = np.zeros(1, dtype=np.int64)
+        """The template row of the next step."""
+        self.y = np.zeros(path.n_outputs)
         self.reset()
 
     def reset(self) -> None:
         """Zero the filter states: the start of a new test."""
-        self._phi.fill(0.0)
-        self._k = 0
+        self.phi.fill(0.0)
+        self.row[0] = 0
 
     def step(self) -> np.ndarray:
         """y_lin(k) for the features now in the buffer (own buffer, overwritten next call)."""
-        mul, add, sub = np.multiply, np.add, np.subtract
-        np.copyto(self._x_rows, self._x)  # x repeated per pole, written without broadcasting
-        re, im, t1, t2 = self._re, self._im, self._t1, self._t2
-        x = self._x
-        # s ← p·s + x, in real arithmetic: (pr + i·pi)(re + i·im)
-        mul(self._pr, re, out=t1)
-        mul(self._pi, im, out=t2)
-        sub(t1, t2, out=t1)  # new Re, without x
-        mul(self._pi, re, out=t2)
-        mul(self._pr, im, out=im)
-        add(im, t2, out=im)
-        add(t1, self._x_rows, out=re)  # x is real: it enters the real part only
-        np.copyto(self._phi_x, x)
-        y = self._y
-        np.dot(self._w, self._phi, out=y)
-        k = self._k
-        add(y, self._template[k], out=y)
-        self._k = self._next[k]
-        return y
+        linear_path_step(self.x, self.poles, self.weight, self.template, self.phi, self.row, self.y)
+        return self.y

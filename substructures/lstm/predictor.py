@@ -1,24 +1,26 @@
-"""The real-time LSTM step: O(1) per step, NumPy only, no allocation per step.
+"""The real-time LSTM step: O(1) per step, one compiled kernel, no allocation per step.
 
 :class:`StatefulPredictor` keeps each layer's (h, c) between calls and evaluates one LSTM step
 per loop step with the trained weights, so its outputs equal the full-sequence forward pass
-over the same inputs (to float rounding). It imports neither torch nor anything else that
-allocates per call:
+over the same inputs (to float rounding). The step is one call of the compiled kernel
+:func:`~substructures.lstm.kernels.predictor_step` on arrays made here once:
 
-- the step forms the network's features itself (Δr, the delayed Δr of the other wheelsets,
+- the kernel forms the network's features itself (Δr, the delayed Δr of the other wheelsets,
   the step index), as :func:`substructures.features.model_features` does over a sequence
-  (:class:`~substructures.lstm.feature_step.FeatureStepper`);
+  (the arrays of a :class:`~substructures.lstm.feature_step.FeatureStepper`);
 - the input normalisation is folded into layer 0's input weights and bias, the output
   de-normalisation into the head, so ``step`` takes and returns SI units directly;
-- gates are reordered (i, f, o, g) and the rows of i, f, o are halved at load, so one
-  ``tanh`` over all 4H gates followed by ``0.5·t + 0.5`` on the first 3H gives
-  σ(x) = (1 + tanh(x/2))/2 for i, f, o and tanh for g;
+- gates are reordered (i, f, o, g) and each layer's weights [W_ih, W_hh] transposed at
+  load, so the three sigmoid gates are one contiguous block and the matrix–vector product
+  runs over the columns of the transposed matrix;
 - one float64 buffer holds ``[x, h_0, h_1, ..., h_{L−1}]``, so layer l's concatenated input
-  ``[x_l, h_l]`` is a fixed contiguous view of it and no copy is made between layers;
-- every array view used by ``step`` is made once in ``__init__``; the step calls ufuncs with
-  ``out=`` only;
-- with a linear path (:mod:`substructures.lstm.linear_path`), its stepper reads the same raw
-  feature buffer and its output is added to the head's.
+  ``[x_l, h_l]`` is a fixed contiguous slice of it;
+- with a linear path (:mod:`substructures.lstm.linear_path`), the kernel steps it on the same
+  raw features (the arrays of a :class:`~substructures.lstm.linear_path.LinearPathStepper`)
+  and adds its output to the head's.
+
+The kernel is compiled (or loaded from numba's cache, :mod:`substructures.compiled`) when the
+first predictor of a process is made, so that no step of a run is a compile.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ import numpy as np
 
 from substructures.lstm.architecture import LstmArchitecture
 from substructures.lstm.feature_step import FeatureStepper
+from substructures.lstm.kernels import predictor_run, predictor_step
 from substructures.lstm.linear_path import LinearPath, LinearPathStepper
 from substructures.lstm.normalisation import Normalisation
 
@@ -81,14 +84,13 @@ class StatefulPredictor:
         self.normalisation = normalisation
         h, n_layers, n_x = arch.hidden_size, arch.num_layers, arch.input_size
         order = _gate_order(h)
-        half = np.ones(4 * h)
-        half[: 3 * h] = 0.5
 
         self._z = np.zeros(n_x + n_layers * h)  # [x, h_0, ..., h_{L-1}]
-        self._x = self._z[:n_x]
         self._c = np.zeros((n_layers, h))
-        self._layers: list[tuple[np.ndarray, ...]] = []
-        off = 0
+        self._gates = np.zeros(4 * h)
+        # layer l's weights transposed, rows [x_l, h_l]; layer 0's input may be wider than H
+        self._weight = np.zeros((n_layers, max(n_x, h) + h, 4 * h))
+        self._bias = np.zeros((n_layers, 4 * h))
         for layer in range(n_layers):
             n_in = n_x if layer == 0 else h
             w_ih = np.asarray(arrays[f"lstm.weight_ih_l{layer}"], dtype=np.float64)
@@ -99,43 +101,40 @@ class StatefulPredictor:
             if layer == 0:  # fold x_n = (x − mean)/std into the input weights
                 b = b - w_ih @ (normalisation.input_mean / normalisation.input_std)
                 w_ih = w_ih / normalisation.input_std[None, :]
-            w = np.concatenate([w_ih, w_hh], axis=1)[order] * half[:, None]
-            b = b[order] * half
-            gates = np.empty(4 * h)
-            xh = self._z[off : off + n_in + h]
-            h_view = self._z[off + n_in : off + n_in + h]
-            self._layers.append(
-                (
-                    np.ascontiguousarray(w),
-                    np.ascontiguousarray(b),
-                    xh,
-                    gates,
-                    gates[: 3 * h],  # i, f, o (sigmoid)
-                    gates[:h],  # i
-                    gates[h : 2 * h],  # f
-                    gates[2 * h : 3 * h],  # o
-                    gates[3 * h :],  # g (tanh)
-                    self._c[layer],
-                    np.empty(h),  # tanh(c)
-                    h_view,
-                )
-            )
-            off += n_in
-        self._h_last = self._z[off : off + h]
+            w = np.concatenate([w_ih, w_hh], axis=1)[order]
+            self._weight[layer, : n_in + h] = w.T
+            self._bias[layer] = b[order]
         w_head = np.asarray(arrays["head.weight"], dtype=np.float64)
         b_head = np.asarray(arrays["head.bias"], dtype=np.float64)
         std, mean = normalisation.output_std, normalisation.output_mean
-        self._w_head = np.ascontiguousarray(w_head * std[:, None])
-        self._b_head = b_head * std + mean
-        self._y = np.zeros(arch.output_size)
-        self._n_layers = n_layers
-        self._features = FeatureStepper(arch, self._x)
-        self._linear = (
-            LinearPathStepper(LinearPath.from_arrays(arrays), self._x[: arch.n_linear_inputs])
-            if arch.has_linear_path
-            else None
+        self._head = np.ascontiguousarray(
+            np.vstack([(w_head * std[:, None]).T, b_head * std + mean])
         )
-        self._half = np.array(0.5)  # a 0-d array: a Python float would be boxed per call
+        self._y = np.zeros(arch.output_size)
+        self._features = FeatureStepper(arch, self._z[:n_x])
+        self._linear: LinearPathStepper | None = None
+        n_out = arch.output_size
+        if arch.has_linear_path:
+            lin = LinearPathStepper(LinearPath.from_arrays(arrays), self._z[: arch.n_linear_inputs])
+            self._linear = lin
+            lin_args = (lin.poles, lin.weight, lin.template, lin.phi, lin.row, lin.y)
+        else:  # no poles: the kernel skips the path
+            lin_args = (
+                np.zeros((0, 2)), np.zeros((0, n_out)), np.zeros((1, n_out)), np.zeros(0),
+                np.zeros(1, dtype=np.int64), np.zeros(n_out),
+            )  # fmt: skip
+        f = self._features
+        self._u = np.zeros(2)  # [F_ss(k−1), r(k)] of the step
+        # the kernels' arrays after their inputs, in one tuple: a call unpacks it without a copy
+        self._arrays = (
+            f.delays, f.ring, f.istate, f.fstate, self._weight, self._bias, self._z, self._c,
+            self._gates, self._head, *lin_args, self._y,
+        )  # fmt: skip
+        self._step_args = (self._u, *self._arrays)
+        # compile the step's kernel (or load it from numba's cache) now: a first step in a
+        # real-time loop must not be a compile
+        self.step(0.0, 0.0)
+        self.reset()
 
     def reset(self) -> None:
         """Zero the state (h, c) of every layer: the start of a new test."""
@@ -161,42 +160,25 @@ class StatefulPredictor:
             ``[u_ss (m), a_body (m/s²), v_body (m/s), v_bogie (m/s)]``. This is the
             predictor's own buffer, overwritten by the next call: copy it to keep it.
         """
-        self._features.step(f_ss, irregularity)
-        dot, add, mul, tanh = np.dot, np.add, np.multiply, np.tanh
-        half = self._half
-        layers = self._layers
-        n = 0
-        while n < self._n_layers:  # a for loop would allocate an iterator per call
-            w, b, xh, g, sig, i, f, o, gg, c, tc, h = layers[n]
-            n += 1
-            dot(w, xh, out=g)
-            add(g, b, out=g)
-            tanh(g, out=g)
-            mul(sig, half, out=sig)
-            add(sig, half, out=sig)
-            mul(f, c, out=c)
-            mul(i, gg, out=i)
-            add(c, i, out=c)
-            tanh(c, out=tc)
-            mul(o, tc, out=h)
-        y = self._y
-        dot(self._w_head, self._h_last, out=y)
-        add(y, self._b_head, out=y)
-        if self._linear is not None:
-            add(y, self._linear.step(), out=y)
-        return y
+        u = self._u
+        u[0] = f_ss
+        u[1] = irregularity
+        predictor_step(*self._step_args)
+        return self._y
 
     def run(self, inputs: np.ndarray, *, reset: bool = True) -> np.ndarray:
-        """Step over a whole sequence (n_steps, 2), SI units; returns (n_steps, 4), SI units."""
-        u = np.asarray(inputs, dtype=np.float64)
+        """Step over a whole sequence (n_steps, 2), SI units; returns (n_steps, 4), SI units.
+
+        The same kernel as :meth:`step`, called in a compiled loop: the outputs equal those of
+        repeated :meth:`step` calls bit for bit.
+        """
+        u = np.ascontiguousarray(inputs, dtype=np.float64)
         if u.ndim != 2 or u.shape[1] != 2:
             raise ValueError("inputs must be (n_steps, 2): [F_ss(k−1), r(k)]")
         if reset:
             self.reset()
         out = np.empty((u.shape[0], self.architecture.output_size))
-        step = self.step
-        for k, (f, r) in enumerate(u.tolist()):
-            out[k] = step(f, r)
+        predictor_run(u, out, *self._arrays)
         return out
 
     @property
