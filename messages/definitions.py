@@ -16,7 +16,8 @@ Units are SI (m, s, N, A); times inside a process are ``time.monotonic_ns()``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import MISSING, dataclass, field, fields
 from enum import IntEnum
 from typing import Any, ClassVar, TypeVar
 
@@ -72,9 +73,42 @@ MESSAGE_CLASSES: dict[MessageType, type[Message]] = {}
 _M = TypeVar("_M", bound=type[Message])
 
 
+def _plain_store_init(cls: type[Message]) -> Callable[..., None]:
+    """An ``__init__`` for the frozen slotted dataclass ``cls`` that stores each field plainly.
+
+    The ``__init__`` dataclasses write for a frozen class sets every field through
+    ``object.__setattr__``, a call through a slot wrapper: 0.1–0.4 µs a field on the 2-core
+    VM, so 2–5 µs to build a message of 12 fields, and a loop step builds six. This one turns
+    the instance into an unfrozen twin of ``cls`` (the same slots, so the same layout: CPython
+    allows the ``__class__`` assignment), stores the fields as plain attribute stores, and
+    turns it back: three times faster, and the object is the same in every respect (frozen,
+    equal, hashed and printed alike). Fields have no defaults (checked).
+    """
+    flds = fields(cls)  # type: ignore[arg-type]
+    if any(f.default is not MISSING or f.default_factory is not MISSING for f in flds):
+        raise TypeError(f"{cls.__name__}: a message field has a default")  # pragma: no cover
+    names = [f.name for f in flds]
+    twin = type(f"_{cls.__name__}Unfrozen", cls.__bases__, {"__slots__": tuple(names)})
+    body = "".join(f"    self.{n} = {n}\n" for n in names)
+    src = (
+        f"def __init__(self, {', '.join(names)}):\n"
+        "    _object_setattr(self, '__class__', _twin)\n"
+        f"{body}"
+        "    self.__class__ = _cls\n"
+    )
+    scope: dict[str, Any] = {"_object_setattr": object.__setattr__, "_twin": twin, "_cls": cls}
+    exec(src, scope)
+    init: Callable[..., None] = scope["__init__"]
+    init.__qualname__ = f"{cls.__qualname__}.__init__"
+    init.__doc__ = cls.__init__.__doc__
+    init.__annotations__ = dict(cls.__init__.__annotations__)
+    return init
+
+
 def _register(cls: _M) -> _M:
     if cls.TYPE in MESSAGE_CLASSES:  # pragma: no cover - a programming error
         raise TypeError(f"message type {cls.TYPE!r} defined twice")
+    cls.__init__ = _plain_store_init(cls)  # type: ignore[assignment,misc]
     MESSAGE_CLASSES[cls.TYPE] = cls
     return cls
 
