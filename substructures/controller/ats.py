@@ -22,10 +22,10 @@ model ``ATS_setup.m`` / ``RT_TestMV_ATS.slx``):
 
 Cost per sample: the window is held as SN interleaved ring buffers of q rows
 ``[x_m, ẋ_m, ẍ_m, u_c]`` (sample k goes to ring ``k mod SN``, whose rows are then exactly the
-thinned window ending at k). A refit is one (4 × q)·(q × 4) product into a preallocated Gram
-matrix, exact and free of the drift of running sums, and a scaled 3 × 3 Cholesky solve in plain
-floats. The two filters advance together in one matrix product. No arrays are allocated per
-sample.
+thinned window ending at k). A refit sums the normal equations over the q rows afresh, exact
+and free of the drift of running sums, and solves them by a scaled 3 × 3 Cholesky. The whole
+measurement step (both filters, the window, the refit) is one compiled kernel,
+:func:`~substructures.controller.kernels.ats_observe`, on arrays made once.
 
 In the loop, per step k: ``u_c = ats.command(x_t, v_t)``, send u_c to the actuator, read
 ``x_m``, then ``ats.observe(x_m)``; the coefficients fitted from that pair shape the next
@@ -42,6 +42,24 @@ import scipy.signal
 from numpy.typing import ArrayLike, NDArray
 
 from substructures.controller.actuator import Actuator
+from substructures.controller.kernels import (
+    ATS_A0,
+    ATS_A1,
+    ATS_A2,
+    ATS_ACTIVE,
+    ATS_ADAPTIVE,
+    ATS_DT,
+    ATS_HI,
+    ATS_LO,
+    ATS_N_FITS,
+    ATS_N_INVALID,
+    ATS_N_SINGULAR,
+    ATS_PIVOT_TOL,
+    ATS_RATE,
+    ATS_THRESHOLD,
+    ATS_U_LAST,
+    ats_observe,
+)
 from substructures.controller.lti import Lti, tf
 from substructures.params import AtsParams
 
@@ -89,43 +107,21 @@ class Ats:
         The discrete low-pass applied to both command and measurement.
     q : int
         Rows of the thinned window (-).
-    n_fits : int
-        Accepted refits so far (-).
-    n_singular : int
-        Refits rejected as singular or not finite (coefficients kept) (-).
-    n_invalid : int
-        Measurements rejected as not finite (coefficients kept, filter fed the last valid
-        measurement) (-).
     """
 
     __slots__ = (
-        "_F",
-        "_G",
-        "_a0",
-        "_a1",
-        "_a2",
+        "_consts",
+        "_filt",
+        "_fs",
         "_fw",
         "_fz",
-        "_g",
         "_idx",
-        "_k",
-        "_lim",
-        "_nf",
+        "_is",
         "_ring",
-        "_ringT",
-        "_rings",
-        "_u_last",
         "_v_prev",
         "_x_prev",
-        "_xf1",
-        "_xf2",
-        "_xm_valid",
-        "active",
         "dt",
         "filter",
-        "n_fits",
-        "n_invalid",
-        "n_singular",
         "params",
         "q",
     )
@@ -145,62 +141,79 @@ class Ats:
             )
         self.filter = butterworth_lowpass(p.filter_order, p.filter_cutoff_hz, self.dt)
         nf = self.filter.order
-        self._nf = nf
-        F = np.empty((nf + 1, nf + 1))
-        F[:nf, :nf] = self.filter.A
-        F[:nf, nf] = self.filter.B
-        F[nf, :nf] = self.filter.C
-        F[nf, nf] = self.filter.D
-        self._F = F
-        # two filter channels as columns: 0 command, 1 measurement; ping-pong buffers
+        filt = np.empty((nf + 1, nf + 1))
+        filt[:nf, :nf] = self.filter.A
+        filt[:nf, nf] = self.filter.B
+        filt[nf, :nf] = self.filter.C
+        filt[nf, nf] = self.filter.D
+        self._filt = filt
+        # two filter channels as columns: 0 command, 1 measurement
         self._fz = np.zeros((nf + 1, 2))
         self._fw = np.zeros((nf + 1, 2))
         self._ring = np.zeros((p.thinning, self.q, 4))
-        self._rings = [self._ring[c] for c in range(p.thinning)]
-        self._ringT = [r.T for r in self._rings]
-        self._G = np.zeros((4, 4))
-        self._g = self._G.ravel()
-        self._idx = [0] * p.thinning
-        lo = (p.a0_bounds[0], p.a1_bounds[0], p.a2_bounds[0])
-        hi = (p.a0_bounds[1], p.a1_bounds[1], p.a2_bounds[1])
-        self._lim = (lo, hi, tuple(p.max_rate))
+        self._idx = np.zeros(p.thinning, dtype=np.int64)
+        self._fs = np.zeros(7)  # the kernel's float state (kernels.ATS_A0 ...)
+        self._is = np.zeros(5, dtype=np.int64)  # its integer state (kernels.ATS_K ...)
+        c = np.zeros(13)
+        c[ATS_DT] = self.dt
+        c[ATS_THRESHOLD] = p.threshold
+        c[ATS_ADAPTIVE] = float(p.adaptive)
+        c[ATS_LO : ATS_LO + 3] = (p.a0_bounds[0], p.a1_bounds[0], p.a2_bounds[0])
+        c[ATS_HI : ATS_HI + 3] = (p.a0_bounds[1], p.a1_bounds[1], p.a2_bounds[1])
+        c[ATS_RATE : ATS_RATE + 3] = p.max_rate
+        c[ATS_PIVOT_TOL] = _PIVOT_TOL
+        self._consts = c
         self.reset()
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
         """Back to the initial coefficients with empty filters and window."""
-        self._a0, self._a1, self._a2 = self.params.initial
-        self._fz[:] = 0.0
-        self._fw[:] = 0.0
-        self._ring[:] = 0.0
-        for c in range(len(self._idx)):
-            self._idx[c] = 0
-        self._k = 0
-        self._xf1 = 0.0
-        self._xf2 = 0.0
-        self._u_last = 0.0
-        self._xm_valid = 0.0
+        self._fs.fill(0.0)
+        self._fs[ATS_A0 : ATS_A2 + 1] = self.params.initial
+        self._is.fill(0)
+        self._fz.fill(0.0)
+        self._fw.fill(0.0)
+        self._ring.fill(0.0)
+        self._idx.fill(0)
         self._x_prev = math.nan
         self._v_prev = math.nan
-        self.active = False
-        self.n_fits = 0
-        self.n_singular = 0
-        self.n_invalid = 0
 
     @property
     def coefficients(self) -> tuple[float, float, float]:
         """Current (a0 (-), a1 (s), a2 (s²))."""
-        return (self._a0, self._a1, self._a2)
+        fs = self._fs
+        return (fs.item(ATS_A0), fs.item(ATS_A1), fs.item(ATS_A2))
 
     @property
     def amplitude(self) -> float:
         """Estimated plant amplitude factor A = 1/a0 (-)."""
-        return 1.0 / self._a0
+        return 1.0 / self._fs.item(ATS_A0)
 
     @property
     def delay(self) -> float:
         """Estimated plant delay τ = a1/a0 (s)."""
-        return self._a1 / self._a0
+        return self._fs.item(ATS_A1) / self._fs.item(ATS_A0)
+
+    @property
+    def active(self) -> bool:
+        """Adaptation is on: |x_m| has exceeded the threshold since the reset (latched)."""
+        return bool(self._is.item(ATS_ACTIVE))
+
+    @property
+    def n_fits(self) -> int:
+        """Accepted refits so far (-)."""
+        return self._is.item(ATS_N_FITS)
+
+    @property
+    def n_singular(self) -> int:
+        """Refits rejected as singular or not finite (coefficients kept) (-)."""
+        return self._is.item(ATS_N_SINGULAR)
+
+    @property
+    def n_invalid(self) -> int:
+        """Measurements rejected as not finite (coefficients kept, filter fed the last valid
+        measurement) (-)."""
+        return self._is.item(ATS_N_INVALID)
 
     # ------------------------------------------------------------------ per step
     def command(self, x_t: float, v_t: float | None = None, a_t: float | None = None) -> float:
@@ -226,8 +239,12 @@ class Ats:
             a_t = 0.0 if vp != vp else (v_t - vp) / dt
         self._x_prev = x_t
         self._v_prev = v_t
-        u = self._a0 * x_t + self._a1 * v_t + self._a2 * a_t if self.params.enabled else x_t
-        self._u_last = u
+        fs = self._fs
+        if self.params.enabled:
+            u = fs.item(ATS_A0) * x_t + fs.item(ATS_A1) * v_t + fs.item(ATS_A2) * a_t
+        else:
+            u = x_t
+        fs[ATS_U_LAST] = u
         return u
 
     def observe(self, x_m: float) -> bool:
@@ -236,113 +253,17 @@ class Ats:
         Filters the (command, measurement) pair, appends it to the window and, once adaptation
         is on, refits the coefficients. Returns True when the coefficients were refitted.
         A non-finite ``x_m`` is counted in :attr:`n_invalid`, the filter is fed the last valid
-        measurement and the coefficients are kept.
+        measurement and the coefficients are kept. The step is the compiled kernel
+        :func:`~substructures.controller.kernels.ats_observe`.
         """
-        valid = x_m - x_m == 0.0
-        if valid:
-            self._xm_valid = x_m
-        else:
-            self.n_invalid += 1
-            x_m = self._xm_valid
-        # both low-pass filters in one product: w = F·z, z = [state; input] per channel
-        z = self._fz
-        w = self._fw
-        nf = self._nf
-        z[nf, 0] = self._u_last
-        z[nf, 1] = x_m
-        np.dot(self._F, z, out=w)
-        self._fz = w
-        self._fw = z
-        uf = w.item(nf, 0)
-        xf = w.item(nf, 1)
-        idt = 1.0 / self.dt
-        xd = (xf - self._xf1) * idt
-        xdd = (xf - 2.0 * self._xf1 + self._xf2) * idt * idt
-        self._xf2 = self._xf1
-        self._xf1 = xf
-        # append the row to ring c = k mod SN: its rows are the thinned window ending at k
-        c = self._k % len(self._idx)
-        self._k += 1
-        i = self._idx[c]
-        ring = self._rings[c]
-        row = ring[i]
-        row[0] = xf
-        row[1] = xd
-        row[2] = xdd
-        row[3] = uf
-        self._idx[c] = i + 1 if i + 1 < self.q else 0
-        if not valid:
-            return False
-        if not self.active:
-            if abs(x_m) <= self.params.threshold:
-                return False
-            self.active = True
-        if not self.params.adaptive:
-            return False
-        np.dot(self._ringT[c], ring, out=self._G)
-        return self._refit(self._g.tolist())
-
-    def _refit(self, g: list[float]) -> bool:
-        """Solve the normal equations in ``g`` (row-major 4 × 4 Gram of [X_m, U_c])."""
-        # Jacobi scaling to a unit diagonal, then Cholesky of the 3 × 3 block
-        g00, g01, g02, b0 = g[0], g[1], g[2], g[3]
-        g11, g12, b1 = g[5], g[6], g[7]
-        g22, b2 = g[10], g[11]
-        if not (g00 > 0.0 and g11 > 0.0 and g22 > 0.0):
-            self.n_singular += 1
-            return False
-        s0 = 1.0 / math.sqrt(g00)
-        s1 = 1.0 / math.sqrt(g11)
-        s2 = 1.0 / math.sqrt(g22)
-        h01 = g01 * s0 * s1
-        h02 = g02 * s0 * s2
-        h12 = g12 * s1 * s2
-        d1 = 1.0 - h01 * h01
-        if not d1 > _PIVOT_TOL:
-            self.n_singular += 1
-            return False
-        l11 = math.sqrt(d1)
-        l21 = (h12 - h02 * h01) / l11
-        d2 = 1.0 - h02 * h02 - l21 * l21
-        if not d2 > _PIVOT_TOL:
-            self.n_singular += 1
-            return False
-        l22 = math.sqrt(d2)
-        # forward: L y = c (L00 = 1, L10 = h01, L20 = h02)
-        y0 = b0 * s0
-        y1 = (b1 * s1 - h01 * y0) / l11
-        y2 = (b2 * s2 - h02 * y0 - l21 * y1) / l22
-        # back: Lᵀ x = y, then undo the scaling
-        x2 = y2 / l22
-        x1 = (y1 - l21 * x2) / l11
-        x0 = y0 - h01 * x1 - h02 * x2
-        f0 = x0 * s0
-        f1 = x1 * s1
-        f2 = x2 * s2
-        if not (f0 - f0 == 0.0 and f1 - f1 == 0.0 and f2 - f2 == 0.0):
-            self.n_singular += 1
-            return False
-        lo, hi, rate = self._lim
-        self._a0 = _limit(self._a0, f0, rate[0], lo[0], hi[0])
-        self._a1 = _limit(self._a1, f1, rate[1], lo[1], hi[1])
-        self._a2 = _limit(self._a2, f2, rate[2], lo[2], hi[2])
-        self.n_fits += 1
-        return True
+        return ats_observe(
+            float(x_m), self._filt, self._fz, self._fw, self._ring, self._idx, self._fs, self._is,
+            self._consts,
+        )  # fmt: skip
 
     def __repr__(self) -> str:
         a0, a1, a2 = self.coefficients
         return f"Ats(a0={a0:.4f}, a1={a1:.5f} s, a2={a2:.3e} s², active={self.active})"
-
-
-def _limit(prev: float, new: float, rate: float, lo: float, hi: float) -> float:
-    """Move from ``prev`` towards ``new`` by at most ``rate``, then clip to ``[lo, hi]``."""
-    d = new - prev
-    if d > rate:
-        d = rate
-    elif d < -rate:
-        d = -rate
-    v = prev + d
-    return lo if v < lo else (hi if v > hi else v)
 
 
 class TrackingResult(NamedTuple):

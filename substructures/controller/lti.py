@@ -32,6 +32,8 @@ import scipy.linalg
 import scipy.signal
 from numpy.typing import ArrayLike, NDArray
 
+from substructures.controller.kernels import lti_step
+
 __all__ = ["Lti", "LtiResponse", "LtiStepper", "simulate", "tf"]
 
 FloatArray = NDArray[np.float64]
@@ -380,8 +382,8 @@ class LtiStepper:
 
     The state and the input share one preallocated vector ``z = [x; u]``; a step is one
     matrix-vector product ``w = M z`` with ``M = [[A, B], [C, D]]``, giving ``x[k+1]`` and
-    ``y[k]`` together in ``w = [x[k+1]; y[k]]``. ``z`` and ``w`` are two preallocated buffers
-    that swap roles each step (the next input overwrites ``y[k]``), so nothing is copied.
+    ``y[k]`` together in ``w = [x[k+1]; y[k]]``, which becomes ``z`` (the next input
+    overwrites ``y[k]``): one compiled kernel on the two preallocated buffers.
 
     Parameters
     ----------
@@ -424,11 +426,8 @@ class LtiStepper:
         return float(self._M[n, :n] @ self._z[:n]) + self.sys.D * u
 
     def step(self, u: float) -> float:
-        """Apply input ``u[k]``; return ``y[k]`` and advance the state to ``x[k+1]``."""
-        z = self._z
-        w = self._w
-        z[self._n] = u
-        np.dot(self._M, z, out=w)
-        self._z = w
-        self._w = z
-        return w.item(self._n)
+        """Apply input ``u[k]``; return ``y[k]`` and advance the state to ``x[k+1]``.
+
+        The compiled kernel :func:`~substructures.controller.kernels.lti_step`.
+        """
+        return lti_step(self._M, self._z, self._w, float(u))

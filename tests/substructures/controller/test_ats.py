@@ -50,8 +50,8 @@ def test_converges_to_the_reference_coefficients(runs: dict, mode: str) -> None:
     assert c[1] == pytest.approx(0.0263, abs=0.0003)
     assert c[2] == pytest.approx(1.6e-4, abs=0.1e-4)
     # A = 1/a0 close to the plant's gain over the band, τ = a1/a0 close to its delay
-    ats = Ats(dt=DT)
-    ats._a0, ats._a1, ats._a2 = c
+    ats = Ats(AtsParams(initial_a0=c[0], expected_delay=c[1], initial_a2=c[2]), DT)
+    assert ats.coefficients == tuple(c)
     assert ats.amplitude == pytest.approx(1 / c[0])
     assert 0.024 < ats.delay < 0.0265
 
