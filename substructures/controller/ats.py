@@ -164,6 +164,10 @@ class Ats:
         c[ATS_PIVOT_TOL] = _PIVOT_TOL
         self._consts = c
         self.reset()
+        # compile the measurement step's kernel (or load it from numba's cache) now, not in a
+        # loop's step
+        self.observe(0.0)
+        self.reset()
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:

@@ -407,6 +407,9 @@ class LtiStepper:
         self._M = M
         self._z = np.zeros(n + 1)
         self._w = np.zeros(n + 1)
+        # compile the step's kernel (or load it from numba's cache) now, not in a loop's step
+        self.step(0.0)
+        self.reset()
 
     @property
     def state(self) -> FloatArray:
