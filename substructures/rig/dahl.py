@@ -111,11 +111,14 @@ class DahlDamper:
     Attributes
     ----------
     z
-        Hysteresis state (-), shape () or (B,).
+        Hysteresis state (-): a float for one damper, shape (B,) for a batch (as every
+        attribute here).
     current
         Effective coil current (A) after the last step.
     current_command
         The last clipped current command (A).
+    x, xdot
+        Stroke (m) and stroke velocity (m/s) at the end of the last step.
     force_value
         The force (N) of the last step.
 
@@ -160,14 +163,22 @@ class DahlDamper:
 
         The defaults put the damper at rest at mid-stroke with no current.
         """
-        self.z = self._array(z)
-        if np.any(np.abs(self.z) > 1.0):
+        z_a = self._array(z)
+        if np.any(np.abs(z_a) > 1.0):
             raise ValueError("|z| must not exceed 1")
-        self.current = np.clip(self._array(current), 0.0, self.params.current_max)
-        self.current_command = self.current.copy()
-        self.x = self._array(x)
-        self.xdot = self._array(xdot)
-        self.force_value = dahl_force(self.params, self.x, self.xdot, self.z, self.current)
+        current_a = np.clip(self._array(current), 0.0, self.params.current_max)
+        x_a, xdot_a = self._array(x), self._array(xdot)
+        force = dahl_force(self.params, x_a, xdot_a, z_a, current_a)
+        if self.batch is None:  # floats: the scalar step stores floats
+            self.z, self.current, self.current_command = (
+                float(z_a),
+                float(current_a),
+                float(current_a),
+            )
+            self.x, self.xdot, self.force_value = float(x_a), float(xdot_a), float(force)
+        else:
+            self.z, self.current, self.current_command = z_a, current_a, current_a.copy()
+            self.x, self.xdot, self.force_value = x_a, xdot_a, force
 
     def _array(self, value: ArrayLike) -> FloatArray:
         return np.array(np.broadcast_to(np.asarray(value, dtype=np.float64), self._shape))
@@ -188,12 +199,9 @@ class DahlDamper:
         return hysteresis_update(self.z, v, self.params.sigma, self.dt)
 
     def _predict_z_scalar(self, x: float, xdot: float) -> float:
-        if self.increment == "stroke":
-            v = (x - float(self.x)) / self.dt
-        else:
-            v = 0.5 * (float(self.xdot) + xdot)
+        v = (x - self.x) / self.dt if self.increment == "stroke" else 0.5 * (self.xdot + xdot)
         s = (v > 0.0) - (v < 0.0)
-        return s + (float(self.z) - s) * math.exp(-self.params.sigma * abs(v) * self.dt)
+        return s + (self.z - s) * math.exp(-self.params.sigma * abs(v) * self.dt)
 
     def step(self, x: ArrayLike, xdot: ArrayLike, current_cmd: ArrayLike) -> FloatArray | float:
         """Advance one step and return the force at its end.
@@ -224,19 +232,23 @@ class DahlDamper:
         self.force_value = dahl_force(p, x_a, v_a, self.z, self.current)
         return self.force_value.copy()
 
-    def _step_scalar(self, x: float, xdot: float, current_cmd: float) -> float:
+    def _step_scalar(
+        self, x: float, xdot: float, current_cmd: float, z: float | None = None
+    ) -> float:
         # The same step as the batched path, in floats: a few µs instead of tens per call.
+        # z: the end-of-step hysteresis state if the caller has predicted it (the same value)
         p = self.params
         cmd = min(max(current_cmd, 0.0), p.current_max)
-        current = cmd + (float(self.current) - cmd) * self._lag
-        z = self._predict_z_scalar(x, xdot)
+        current = cmd + (self.current - cmd) * self._lag
+        if z is None:
+            z = self._predict_z_scalar(x, xdot)
         force = p.k0 * x + (p.c0a + p.c0b * current) * xdot + (p.fda + p.fdb * current) * z - p.f0
-        self.current = np.array(current)
-        self.current_command = np.array(cmd)
-        self.z = np.array(z)
-        self.x = np.array(x)
-        self.xdot = np.array(xdot)
-        self.force_value = np.array(force)
+        self.current = current
+        self.current_command = cmd
+        self.z = z
+        self.x = x
+        self.xdot = xdot
+        self.force_value = force
         return force
 
 

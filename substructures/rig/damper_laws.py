@@ -212,16 +212,17 @@ class DamperBank:
             return law.damping * vr
         active = vc * (vc - vt) > 0.0
         cmd = self._s_i_const if law.kind == "constant_current" else 0.0
+        z = None
         if self._s_on_off and active:
             cmd = self._s_i_sky
         elif self._s_clipped and active:
-            z = d._predict_z_scalar(u, vr)
+            z = d._predict_z_scalar(u, vr)  # the step's own z, given to the step below
             gain = p.c0b * vr + p.fdb * z
             if abs(gain) > 1e-12:
                 f_zero = p.k0 * u + p.c0a * vr + p.fda * z - p.f0
                 i = (law.skyhook.c_sky * vc - f_zero) / gain
                 cmd = min(max(i, 0.0), self._s_i_sky)
-        force = float(d.step(u, vr, cmd))
-        self.current_single = float(d.current)
-        self.current_command_single = float(d.current_command)
+        force = d._step_scalar(u, vr, cmd, z)
+        self.current_single = d.current
+        self.current_command_single = d.current_command
         return force
