@@ -255,6 +255,9 @@ class Encoder:
         )
 
 
+_new_tuple = tuple.__new__
+
+
 def _accept_set(accept: Iterable[type[Message] | MessageType] | None) -> frozenset[int] | None:
     if accept is None:
         return None
@@ -314,7 +317,9 @@ def _decode(
             except ValueError:
                 name = lay.names[i]
                 return Rejection(RejectReason.BAD_CODE, f"{lay.type.name}.{name} = {vals[i]}", step)
-    return Decoded(Header(version, lay.type, rtag, step, send_ns), lay.cls(*vals))
+    # tuple.__new__ builds the named tuples without their Python-level __new__ (0.2 µs each)
+    header = _new_tuple(Header, (version, lay.type, rtag, step, send_ns))
+    return _new_tuple(Decoded, (header, lay.cls(*vals)))  # type: ignore[no-any-return]
 
 
 def decode(

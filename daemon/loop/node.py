@@ -48,8 +48,7 @@ import time
 import traceback
 from abc import ABC
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, NamedTuple
 
 from daemon.errors import ExitCode
 from daemon.lifecycle import ReturnType
@@ -84,9 +83,11 @@ def check_finite(values: tuple[float, ...], what: str) -> None:
         raise StepFaultError(Reason.NON_FINITE, f"{what} computed a non-finite value ({bad})", 0.0)
 
 
-@dataclass(frozen=True, slots=True)
-class ClockInput:
-    """What a clocked node's slot k has: its input of step k−1, and the slot's timing."""
+class ClockInput(NamedTuple):
+    """What a clocked node's slot k has: its input of step k−1, and the slot's timing.
+
+    A named tuple: made every slot, and a frozen dataclass costs ~0.3 µs a field to build.
+    """
 
     msg: Message | None
     """The input of step k−1 if it arrived by its deadline, else None (k = 0: None)."""
