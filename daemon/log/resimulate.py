@@ -7,7 +7,7 @@ names (``numerical.backend``: the physics model or the LSTM; the config is the l
 ``config.json`` attachment), feeds it that force sequence from step 0, and compares
 y(k) = [u_ss, a_body, v_body, v_bogie] and r(k) with the recorded ones. The LSTM takes the
 recorded irregularity as its input; the physics model evaluates its own rail profile, so its r
-is compared too. The physics model and the NumPy LSTM are deterministic: a faithful log
+is compared too. The physics model and the LSTM's compiled step are deterministic: a faithful log
 re-simulates with zero deviation.
 
 An LSTM run's ``model.json`` attachment names the weights' sha256; the model loaded for the

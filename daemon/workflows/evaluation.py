@@ -1,9 +1,9 @@
 """``rths evaluate``: the accuracy report of a model on a dataset's test split.
 
-The model is run as the loop runs it: the stateful NumPy predictor, from zero state, over each
-whole test sample. Every number of domain.md §6 goes to ``report.json``, with the same numbers
-for an ARX baseline identified on the dataset's training split (orders chosen on its
-validation split), and the figures go beside it as PNG (:mod:`daemon.workflows.figures`).
+The model is run as the loop runs it: the stateful predictor (compiled, float64), from zero
+state, over each whole test sample. Every number of domain.md §6 goes to ``report.json``, with
+the same numbers for an ARX baseline identified on the dataset's training split (orders chosen
+on its validation split), and the figures go beside it as PNG (:mod:`daemon.workflows.figures`).
 """
 
 from __future__ import annotations
@@ -233,13 +233,13 @@ def run_evaluation(
             for k, i in enumerate(test_idx)
         ],
         "lstm": {
-            "predictor": "stateful (NumPy), zero state at t = 0, whole sample",
+            "predictor": "stateful (compiled, float64), zero state at t = 0, whole sample",
             "mean_step_us": float(step_times.mean() * 1e6),
             "max_abs_diff_vs_full_sequence_normalised": max_diff,
             "max_abs_diff_vs_full_sequence_float32_normalised": max_diff32,
             "full_sequence_float32_vs_float64_normalised": f32_rounding,
             "equality_note": (
-                "the stateful NumPy step (float64) against torch's full-sequence forward pass "
+                "the stateful step (compiled, float64) against torch's full-sequence forward pass "
                 "over each whole test sample with the same weights in float64; the float32 "
                 "pass differs from both by its own rounding, accumulated over the crossing"
             ),

@@ -8,7 +8,9 @@ without torch):
 - :mod:`~substructures.lstm.normalisation` — per-feature z-score (seed eq. 9), fitted on train.
 - :mod:`~substructures.lstm.network` — the torch module (stacked LSTM + linear head).
 - :mod:`~substructures.lstm.train` — the seeded training loop (pure: no file I/O).
-- :mod:`~substructures.lstm.predictor` — the O(1) stateful NumPy step for the real-time loop.
+- :mod:`~substructures.lstm.predictor` — the O(1) stateful step for the real-time loop.
+- :mod:`~substructures.lstm.kernels` — its compiled kernels (numba), with the feature and
+  linear-path steps'.
 - :mod:`~substructures.lstm.windowed` — the seed's windowed mode (re-run the last N inputs).
 - :mod:`~substructures.lstm.synthetic` — a small linear quarter-car dataset for tests and demos.
 """

@@ -1,4 +1,4 @@
-"""The stateful NumPy step against the full-sequence torch pass and a textbook LSTM."""
+"""The stateful step against the full-sequence torch pass and a textbook LSTM."""
 
 from __future__ import annotations
 
