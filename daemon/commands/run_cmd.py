@@ -258,8 +258,10 @@ _RUN_HELP = (
     "With no options: a short virtual test (10 s of the crossing at 500 Hz) on the bundled "
     "defaults, logged to runs/<run_id>.mcap (node logs in runs/<run_id>.logs/).\n\n"
     "Exit codes: 0 a clean run, 2 bad input (nothing started), 3 a node did not come up, "
-    "4 aborted by the deadline policy, 5 a fault (a node vanished or reported one), "
-    "130 interrupted (Ctrl-C, SIGTERM; a second Ctrl-C skips the graceful waits)."
+    "4 aborted by the deadline policy, 5 a fault (a node vanished, hung or reported one, "
+    "the log could not be written), 7 completed but degraded (more than loop.miss_budget of "
+    "its steps missed), 130 interrupted (Ctrl-C, SIGTERM; a second Ctrl-C skips the graceful "
+    "waits)."
 )
 
 

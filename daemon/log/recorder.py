@@ -22,6 +22,12 @@ supervisor passes one that puts them on Zenoh (:mod:`daemon.log.live`), so a vie
 the log holds as it is written. It runs off the loop like the rest of the writer; an exception
 from it is counted (``publish_errors``) and never stops the log.
 
+A *reserve* (``reserve_bytes``) is space taken beside the log at start, in a file
+``<log>.reserve``, and given back to the file system when a write fails: a disk that fills
+during a run still has room for the lines that say so (the supervisor's and the nodes' logs
+live in ``<run_id>.logs/`` beside it) and for the safe stop's records of them. It is removed
+when the recorder finishes.
+
 ``log_time`` of every message is wall-clock ns: the wall clock at start plus the monotonic time
 elapsed since, so a log is ordered by real time and immune to clock steps during the run; the
 monotonic times themselves are in the payloads (``tick_ns``, ``mono_ns``).
@@ -30,6 +36,7 @@ monotonic times themselves are in the payloads (``tick_ns``, ``mono_ns``).
 from __future__ import annotations
 
 import collections
+import contextlib
 import json
 import os
 import platform
@@ -242,6 +249,8 @@ class Recorder:
         ``fsync`` after every write (survives power loss; costs ms per chunk on slow disks).
     poll_s
         Sleep of the writer thread when the queues are empty (s).
+    reserve_bytes
+        Space (bytes) held in ``<log>.reserve`` and freed when a write fails; 0: none.
     tap
         Called with (topic, JSON bytes, log_time ns) of each record written; see
         :meth:`set_tap`.
@@ -266,6 +275,7 @@ class Recorder:
         overwrite: bool = False,
         fsync: bool = False,
         poll_s: float = 0.005,
+        reserve_bytes: int = 0,
         tap: Tap | None = None,
     ) -> None:
         try:
@@ -281,6 +291,11 @@ class Recorder:
             raise RecorderPathError(self.path, "the file exists (use another name or overwrite)")
         if chunk_size < 1024 or queue_size < 1 or event_queue_size < 1 or poll_s <= 0:
             raise ValueError("chunk_size ≥ 1024 B, queue sizes ≥ 1 and poll_s > 0 required")
+        if reserve_bytes < 0:
+            raise ValueError("reserve_bytes must be ≥ 0")
+        self._reserve_bytes = int(reserve_bytes)
+        self.reserve_path = self.path.with_name(self.path.name + ".reserve")
+        """Where the reserve is held while the recorder runs (with ``reserve_bytes`` > 0)."""
         self.run_id = run_id
         self._chunk_size = int(chunk_size)
         self._max_age_ns = int(max_chunk_age_s * 1e9)
@@ -338,6 +353,15 @@ class Recorder:
         except OSError as exc:
             raise RecorderPathError(self.path, exc.strerror or str(exc)) from None
         try:
+            self._take_reserve()
+        except OSError as exc:
+            self._sink.close()
+            self.path.unlink(missing_ok=True)
+            self._free_reserve()
+            raise RecorderPathError(
+                self.reserve_path, f"cannot hold {self._reserve_bytes} B in reserve: {exc}"
+            ) from None
+        try:
             self.wall0_ns = time.time_ns()
             self.mono0_ns = time.monotonic_ns()
             w = Writer(self._sink, chunk_size=self._chunk_size, compression=CompressionType.ZSTD)
@@ -363,6 +387,7 @@ class Recorder:
                 w.add_attachment(self.wall0_ns, self.wall0_ns, a.name, a.media_type, a.data)
         except OSError as exc:
             self._sink.close()
+            self._free_reserve()
             raise RecorderWriteError(self.path, exc) from exc
         self._writer = w
         self._state = "started"
@@ -409,8 +434,26 @@ class Recorder:
         finally:
             if self._sink is not None:
                 self._sink.close()
+            self._free_reserve()
             self._state = "finished"
         return self.stats
+
+    def _take_reserve(self) -> None:
+        if self._reserve_bytes <= 0:
+            return
+        fd = os.open(self.reserve_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        try:
+            if hasattr(os, "posix_fallocate"):
+                os.posix_fallocate(fd, 0, self._reserve_bytes)  # real blocks, not a sparse file
+            else:
+                os.write(fd, bytes(self._reserve_bytes))
+        finally:
+            os.close(fd)
+
+    def _free_reserve(self) -> None:
+        if self._reserve_bytes > 0:
+            with contextlib.suppress(OSError):
+                self.reserve_path.unlink()
 
     def __enter__(self) -> Recorder:
         if self._state == "new":
@@ -604,6 +647,7 @@ class Recorder:
                     chunk_open_ns = None
             except Exception as exc:
                 self._error = RecorderWriteError(self.path, exc)
+                self._free_reserve()  # room for the logs that report it
                 if in_hand == "step":
                     self._steps_dropped += 1
                 elif in_hand is not None:

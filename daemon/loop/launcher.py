@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
 from daemon.errors import ExitCode, InputError
-from daemon.loop.preflight import preflight, record_path_for
+from daemon.loop.preflight import LOG_RESERVE_BYTES, preflight, record_path_for
 from daemon.loop.rt import keep_awake
 from daemon.loop.supervisor import RunOutcome, StopFlags, Supervisor, verdict
 from daemon.transport.session import resolve_listen
@@ -304,7 +304,7 @@ def _start_recorder(
 
     if record_path is None:
         return None
-    recorder = Recorder(record_path, run_id=run_id)
+    recorder = Recorder(record_path, run_id=run_id, reserve_bytes=LOG_RESERVE_BYTES)
     recorder.start(
         metadata={"rths.loop": {"listen": listen, "spawn": list(cfg.loop.spawn)}},
         attachments=[Attachment(ATTACH_CONFIG, cfg_json.encode())],

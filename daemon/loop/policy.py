@@ -1,9 +1,10 @@
-"""The supervisor's deadline policy: hold the last force on a miss, abort on too many.
+"""The deadline policy: hold the last force on a miss, abort on too many.
 
-:class:`MissPolicy` is fed one outcome per step (or per skipped slot) and answers with an abort
-reason once ``abort_consecutive`` misses came in a row, or once the share of misses over the
-last ``window`` outcomes exceeds ``abort_ratio`` (checked when the window is full). The force
-hold itself is :class:`ForceHold`: the force the next numerical step gets.
+:class:`MissPolicy` (the supervisor's) is fed one outcome per step (or per skipped slot) and
+answers with an abort reason once ``abort_consecutive`` misses came in a row, or once the share
+of misses over the last ``window`` outcomes exceeds ``abort_ratio`` (checked when the window is
+full). The force hold itself is :class:`ForceHold` (the numerical node's): the force its next
+step gets.
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ class MissPolicy:
         "max_consecutive",
         "misses",
         "outcomes",
+        "tripped",
         "window",
     )
 
@@ -56,6 +58,8 @@ class MissPolicy:
         self.max_consecutive = 0
         self.misses = 0
         self.outcomes = 0
+        self.tripped: tuple[Reason, float] | None = None
+        """The first abort reason given and its figure then (misses in a row, or the ratio)."""
 
     @property
     def window_ratio(self) -> float:
@@ -77,12 +81,17 @@ class MissPolicy:
             if self.consecutive > self.max_consecutive:
                 self.max_consecutive = self.consecutive
             if self.consecutive >= self.abort_consecutive:
-                return Reason.DEADLINE_CONSECUTIVE
+                return self._trip(Reason.DEADLINE_CONSECUTIVE, self.consecutive)
         else:
             self.consecutive = 0
         if self.outcomes >= self.window and self._in_window > self.abort_ratio * self.window:
-            return Reason.DEADLINE_RATIO
+            return self._trip(Reason.DEADLINE_RATIO, self._in_window / self.window)
         return None
+
+    def _trip(self, reason: Reason, figure: float) -> Reason:
+        if self.tripped is None:
+            self.tripped = (reason, figure)
+        return reason
 
 
 class ForceHold:

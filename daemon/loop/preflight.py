@@ -33,6 +33,7 @@ if TYPE_CHECKING:
 __all__ = [
     "LOG_BYTES_PER_STEP",
     "LOG_MARGIN_BYTES",
+    "LOG_RESERVE_BYTES",
     "Preflight",
     "expected_log_bytes",
     "preflight",
@@ -45,7 +46,11 @@ LOG_BYTES_PER_STEP = 300
 step records in zstd chunks, with events and statuses); about twice that leaves room for runs
 whose every step has all its signals."""
 LOG_MARGIN_BYTES = 1 << 20
-"""Bytes needed beside the steps (1 MiB): the node logs, config.json, the MCAP summary."""
+"""Bytes needed beside the steps (1 MiB): the node logs, config.json, the MCAP summary, and
+the recorder's reserve."""
+LOG_RESERVE_BYTES = 256 << 10
+"""Space held beside the log during a run (256 KiB), freed if the disk fills so that the logs
+can still say so (``daemon.log.recorder``)."""
 
 
 def expected_log_bytes(cfg: RthsConfig) -> int:

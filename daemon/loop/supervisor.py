@@ -362,8 +362,10 @@ class Supervisor:
         step: int | None = None,
         value: float | None = None,
     ) -> None:
-        log = self.log.warning if severity >= Severity.WARNING else self.log.info
-        log("%s", message)
+        if severity >= Severity.WARNING:  # the code a log search or a lab's tooling looks for
+            self.log.warning("%s [%s %s]", message, severity.name, reason.name)
+        else:
+            self.log.info("%s", message)
         if self.recorder is not None:
             self.recorder.add_event(
                 EventRecord(
@@ -718,11 +720,13 @@ class Supervisor:
                 out.message = f"completed {out.steps_ticked} steps, degraded; {figures}"
         elif reason in _ABORT_REASONS:
             out.reason, out.exit_code = reason, ExitCode.ABORTED
+            # the figure when the policy tripped: steps closed after it may have changed it
+            figure = policy.tripped[1] if policy.tripped is not None else 0.0
             if reason is Reason.DEADLINE_CONSECUTIVE:
-                detail = f"{policy.consecutive} in a row (limit {cfg.loop.abort_consecutive})"
+                detail = f"{figure:.0f} in a row (limit {cfg.loop.abort_consecutive})"
             else:
                 detail = (
-                    f"{policy.window_ratio:.1%} of the last {cfg.loop.ratio_window_s:g} s "
+                    f"{figure:.1%} of the last {cfg.loop.ratio_window_s:g} s "
                     f"(limit {cfg.loop.abort_ratio:.1%})"
                 )
             out.message = f"aborted at step {out.steps_ticked}: deadline misses, {detail}"

@@ -213,7 +213,7 @@ class RunWatch:
         # the wire messages of the run (not its JSON records on log/*, which the supervisor
         # publishes for viewers: decoding them here would only load this process)
         k = self.keys
-        wire = (k.tick, k.command, f"{k.prefix}/out/*", k.events_all, k.status_all)
+        wire = (k.command, f"{k.prefix}/out/*", k.events_all, k.status_all)
         self._subs = [
             *(self.session.declare_subscriber(key, self._on_sample) for key in wire),
             self.session.liveliness().declare_subscriber(

@@ -167,6 +167,33 @@ def test_write_failure_still_closes_and_keeps_what_was_written(tmp_path: Path) -
     assert rec.finish() == rec.finish()  # idempotent
 
 
+def test_the_reserve_is_held_while_recording_and_freed_by_a_failed_write(tmp_path: Path) -> None:
+    """A disk that fills gets the reserve back at once, so the logs can still say why."""
+    path = tmp_path / "r.mcap"
+    rec = Recorder(path, run_id="r", chunk_size=4096, reserve_bytes=64 << 10)
+    rec.start()
+    assert rec.reserve_path == tmp_path / "r.mcap.reserve"
+    assert rec.reserve_path.stat().st_size == 64 << 10
+    assert rec.reserve_path.stat().st_blocks * 512 >= 64 << 10  # real blocks, not sparse
+
+    def broken(*a: object, **k: object) -> None:
+        raise OSError(28, "No space left on device")
+
+    rec._writer.add_message = broken  # type: ignore[method-assign]
+    rec.add_step(_step(0, rec.mono0_ns))
+    deadline = time.monotonic() + 10
+    while rec.error is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert rec.error is not None and not rec.reserve_path.exists()
+    rec.finish()
+    clean = Recorder(tmp_path / "c.mcap", run_id="c", reserve_bytes=4096)
+    clean.start()
+    assert clean.reserve_path.exists()
+    clean.finish()
+    assert not clean.reserve_path.exists()  # a finished run leaves only its log
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.mcap", "r.mcap"]
+
+
 def test_constructor_and_lifecycle_errors(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     with pytest.raises(RecorderPathError, match="does not exist") as e:
         Recorder(tmp_path / "no" / "x.mcap", run_id="x")

@@ -17,6 +17,20 @@ def test_consecutive_misses_abort_at_the_limit() -> None:
     assert (p.misses, p.max_consecutive, p.outcomes) == (5, 3, 6)
 
 
+def test_the_first_trip_keeps_its_figure_while_later_steps_are_counted() -> None:
+    """The run's message quotes the policy as it tripped, not after the steps closed since."""
+    p = MissPolicy(abort_consecutive=3, abort_ratio=1.0, window=100)
+    for _ in range(3):
+        p.record(True)
+    assert p.record(False) is None and p.consecutive == 0
+    assert p.tripped == (Reason.DEADLINE_CONSECUTIVE, 3)
+    r = MissPolicy(abort_consecutive=1000, abort_ratio=0.2, window=10)
+    for m in [True, True, True] + [False] * 7 + [False] * 5:
+        r.record(m)
+    assert r.tripped == (Reason.DEADLINE_RATIO, pytest.approx(0.3))
+    assert r.window_ratio < 0.3
+
+
 def test_ratio_over_a_sliding_window() -> None:
     p = MissPolicy(abort_consecutive=1000, abort_ratio=0.2, window=10)
     seq = [True, False, False, False, False] * 2  # 2 of 10 = 20 %: at the limit, not over

@@ -94,7 +94,11 @@ def test_a_clean_run_is_recorded_and_replays_exactly(tmp_path: Path) -> None:
     assert o.safe_stop_s is not None and o.safe_stop_s < 3.0
     lat = o.latency_us[np.isfinite(o.latency_us)]
     steps = _replay_check(cfg, path, PhysicsBackend(cfg))
-    assert lat.size == sum(s.lat_step_us is not None for s in steps) > 0
+    # the deadline's latency: F_ss at the numerical node, else the supervisor's arrival
+    step_lat = [
+        s.force_latency_us if s.force_latency_us is not None else s.lat_step_us for s in steps
+    ]
+    assert lat.size == sum(v is not None for v in step_lat) > 0
     assert np.all(lat > 0)
     assert sum(s.deadline_miss for s in steps) == o.misses - o.skipped_slots
     r = LogReader(path)
@@ -141,12 +145,17 @@ def test_startup_is_refused_until_every_node_is_up(tmp_path: Path) -> None:
 
 
 def test_deadline_policy_aborts_and_holds_the_force(tmp_path: Path) -> None:
-    cfg = _cfg(loop={"deadline_s": 50e-6, "abort_consecutive": 25, "duration_s": 2.0})
+    # a node that falls 25 steps behind on a loaded machine is not what this test is about
+    cfg = _cfg(
+        loop={"deadline_s": 50e-6, "abort_consecutive": 25, "hang_steps": 250, "duration_s": 2.0}
+    )
     path = tmp_path / "abort.mcap"
     res = run_loop(cfg, record=path)
     o = res.outcome
     assert res.exit_code == 4 and o.reason.name == "DEADLINE_CONSECUTIVE", o.message
-    assert o.steps_ticked <= 25
+    # step k's verdict comes with NumericalOutput(k+1); SAFE_STOP then reaches the clock within
+    # a few periods (20 ms allowed for a loaded machine)
+    assert 25 < o.steps_ticked <= 25 + 10
     steps = list(LogReader(path).steps())
     assert all(s.deadline_miss and s.held for s in steps)
     assert all(s.f_ss_applied == 0.0 for s in steps)  # nothing on time: F_ss(−1) = 0 held
