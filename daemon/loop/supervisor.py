@@ -7,9 +7,12 @@ and every node's output reaches the supervisor on the side. The supervisor
 1. waits for the three nodes, then commands START;
 2. closes each step k once its outputs are in — NumericalOutput(k), ControllerOutput(k),
    RigOutput(k), and NumericalOutput(k+1), which says whether step k's force made its deadline
-   — or once ``loop.hang_steps`` periods have passed (what never came is named in the record);
-   every output that came, on time or late, is in the step's
-   :class:`~messages.records.StepRecord`;
+   — or once each missing one is known lost (its node's output of a later step came: a
+   publisher's messages arrive in order), or the node has been silent for ``loop.hang_steps``
+   periods (a hang, a fault); what never came is named in the record. Every output that came,
+   on time or late, is in the step's :class:`~messages.records.StepRecord`. Silence is judged
+   only while the supervisor itself runs on time (a pass that woke late looks again at the
+   next);
 3. enforces the deadline policy on the verdicts (:class:`~daemon.loop.policy.MissPolicy`:
    misses in a row, or a ratio over a window), and watches for faults: a node's liveliness token
    gone, a node hung (its outputs stopped while its token stayed: the first silent node of the
@@ -73,11 +76,12 @@ _ABORT_REASONS = (Reason.DEADLINE_CONSECUTIVE, Reason.DEADLINE_RATIO)
 _FAULT_SEVERITIES = (Severity.FAULT, Severity.INTERLOCK)
 _WAKE_S = 0.001
 """The main thread's period (s): steps are closed and faults checked this often."""
+_WAKE_NS = round(_WAKE_S * 1e9)
 _AHEAD = 2
 """Steps an output may be ahead of the latest NumericalOutput seen (-)."""
-_HORIZON_MAX_NS = 250_000_000
-"""The longest a step's record waits for its outputs (ns); an output later than that is
-counted as a late arrival (a hang shorter than this is a fault first)."""
+_STALE_NS = 5_000_000
+"""A main-thread wake this much later than planned (ns) means the supervisor itself was not
+running: what it has received may lag what was sent, so it judges no silence that pass."""
 
 
 class StopFlags:
@@ -181,7 +185,8 @@ class _RunState:
         self.period_ns = round(cfg.tick_period * 1e9)
         self.deadline_ns = round(cfg.deadline * 1e9)
         self.hang_ns = cfg.loop.hang_limit * self.period_ns
-        self.horizon_ns = min(self.hang_ns, _HORIZON_MAX_NS)
+        self.horizon_ns = self.hang_ns
+        """How long a step's record waits for an output of a silent node (ns): the hang limit."""
         window = max(1, round(cfg.loop.ratio_window_s / cfg.tick_period))
         self.policy = MissPolicy(cfg.loop.abort_consecutive, cfg.loop.abort_ratio, window)
         self.latency_us = np.full(n, np.nan)
@@ -273,19 +278,23 @@ class Supervisor:
         seen, seen_ns = self._seen, self._seen_ns
         mono = time.monotonic_ns
 
+        # The clock's own outputs come in order: one beyond the next is not of this run
+        # (rejected, FUTURE_STEP). The others' outputs of step k follow NumericalOutput(k), but
+        # on other links, which the supervisor's threads may read later than this one: they
+        # may be ahead of the latest NumericalOutput seen by as much as a stalled read lags,
+        # at most a hang limit. A past step is a late arrival.
+        ahead = _AHEAD if kind == NUMERICAL else max(_AHEAD, self.cfg.loop.hang_limit)
+
         def cb(sample: Any) -> None:
             t = mono()
-            # a node is never more than a step or two ahead of the clock (outputs of two
-            # nodes may arrive out of order): a step beyond is not of this run (rejected,
-            # FUTURE_STEP); a past one is a late arrival
             data = sample.payload.to_bytes()
             if self._stopping and kind == RIG:
                 return  # the rig's safe-stop ramp on its own clock: not steps of the run
-            res = dec(data, None, seen[NUMERICAL] + _AHEAD if kind != RIG else None)
+            res = dec(data, None, seen[NUMERICAL] + ahead if kind != RIG else None)
             if kind == RIG and isinstance(res, Decoded):
                 if res.msg.flags & RigFlags.SAFE_STOP:  # type: ignore[attr-defined]
                     return  # a safe-stop ramp's output (the clock ended the run): not a step
-                if res.header.step > seen[NUMERICAL] + _AHEAD:
+                if res.header.step > seen[NUMERICAL] + ahead:
                     self.stats.add(Rejection(RejectReason.FUTURE_STEP, "ahead of the clock"))
                     return
             if isinstance(res, Decoded):
@@ -513,12 +522,18 @@ class Supervisor:
         self._start_ns = mono()
         cmd_pub.put(self.encoder.encode(Command(CommandAction.START, Reason.NONE, 0.0), 0))
         reason: Reason | None = None
+        planned = mono()
         while run.next < n:
             now = mono()
-            reason = self._close_ready(run, now, force=False)
+            # woken late, the supervisor was not running: its subscribers may not have handed
+            # it what arrived meanwhile, so this pass judges no silence
+            on_time = now - planned < _STALE_NS
+            reason = self._close_ready(run, now if on_time else None, force=False)
             if run.next >= n:
                 break
-            reason = reason or self._stop_reason(stop, now >= next_child) or self._hung(run, now)
+            reason = reason or self._stop_reason(stop, now >= next_child)
+            if on_time:
+                reason = reason or self._hung(run, now)
             if now >= next_child:
                 next_child = now + child_ns
             if reason is not None:
@@ -530,6 +545,7 @@ class Supervisor:
             if self.progress is not None and now >= next_progress:
                 next_progress = now + progress_ns
                 self.progress(run.next, n)
+            planned = mono() + _WAKE_NS
             time.sleep(_WAKE_S)
         if reason is not None:  # record what came of the steps already started
             self._stopping = True
@@ -569,23 +585,32 @@ class Supervisor:
                 return Reason.NODE_VANISHED
         return None
 
-    def _close_ready(self, run: _RunState, now: int, force: bool) -> Reason | None:
-        """Close every step whose outputs are in, or whose wait is over; an abort reason."""
+    def _close_ready(self, run: _RunState, now: int | None, force: bool) -> Reason | None:
+        """Close every step whose outputs are in or lost, or whose wait is over; an abort reason.
+
+        ``now`` None: judge no wait over (the supervisor woke late). An output of step j is
+        lost once its node's output of a later step has come (one publisher's messages arrive
+        in order).
+        """
         reason: Reason | None = None
-        store = self._store
+        store, seen = self._store, self._seen
         while run.next < run.n:
             j = run.next
             num = store[NUMERICAL].get(j)
-            if force and num is None and self._seen[NUMERICAL] < j:
+            if force and num is None and seen[NUMERICAL] < j:
                 break  # a step the clock never started
             last = j == run.n - 1
             ready = (
-                num is not None
-                and j in store[CONTROLLER]
-                and j in store[RIG]
-                and (last or j + 1 in store[NUMERICAL])
+                (num is not None or seen[NUMERICAL] > j)
+                and (j in store[CONTROLLER] or seen[CONTROLLER] > j)
+                and (j in store[RIG] or seen[RIG] > j)
+                and (last or j + 1 in store[NUMERICAL] or seen[NUMERICAL] > j + 1)
             )
-            if not (ready or force or now > self._reference_ns(run, j) + run.horizon_ns):
+            if not (
+                ready
+                or force
+                or (now is not None and now > self._reference_ns(run, j) + run.horizon_ns)
+            ):
                 break
             verdict = self._close(run, j)  # always: the step is recorded whatever came first
             reason = reason or verdict

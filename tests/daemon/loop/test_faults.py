@@ -108,4 +108,6 @@ def test_a_hung_supervisor_makes_the_nodes_stop_the_rig(tmp_path: Path) -> None:
     res = run_case(FaultCase("supervisor", "sigstop"), tmp_path, hang_steps=HANG)
     _check(res)
     assert res.detected_by in ("controller", "rig")
-    assert res.detection_steps is not None and HANG - 2 <= res.detection_steps < HANG + 250
+    # the clock counts the silence from the supervisor's last beat, up to 10 ms (5 steps) before
+    # the signal
+    assert res.detection_steps is not None and HANG - 2 - 5 <= res.detection_steps < HANG + 250
