@@ -565,14 +565,22 @@ class AtsParams(_Params):
 
     Command u_c = a0·x_t + a1·ẋ_t + a2·ẍ_t with (a0, a1, a2) identified online by least
     squares of past commands on the measured response (domain.md §1). Defaults follow the
-    authors' OpenFresco Simulink model, at 500 Hz.
+    authors' OpenFresco Simulink model at 500 Hz; every setting is in seconds (the window, the
+    thinning interval, the rate limits per second), so the same parameters identify the same
+    way at any loop rate: at 500 Hz the thinning is SN = 4 samples and the rate limits MRC =
+    (0.2, 0.005, 1e-4) per sample, at 1 kHz SN = 8 and half those per sample.
     """
 
     enabled: bool = Field(True, description="compensate; False sends u_c = x_t (-)")
     adaptive: bool = Field(True, description="identify a online; False keeps the initial a (-)")
     window: Positive = Field(1.0, description="t_l, length of the moving window (s)")
-    thinning: Annotated[int, Field(ge=1, le=64)] = Field(
-        4, description="SN, use every SN-th sample of the window (-)"
+    thinning_s: Positive = Field(
+        0.008,
+        le=1.0,
+        description=(
+            "interval between the rows of the thinned window (s): every SN-th sample, "
+            "SN = round(thinning_s/dt), at least 1 (4 at 500 Hz, 8 at 1 kHz: q = 125 rows)"
+        ),
     )
     filter_order: Annotated[int, Field(ge=1, le=12)] = Field(
         6, description="order of the Butterworth low-pass on command and measurement (-)"
@@ -581,9 +589,12 @@ class AtsParams(_Params):
     threshold: NonNegative = Field(
         0.25e-3, description="|x_m| that switches adaptation on, then latched (m)"
     )
-    max_rate: tuple[NonNegative, NonNegative, NonNegative] = Field(
-        (0.2, 0.005, 1e-4),
-        description="MRC, largest change of (a0, a1, a2) per sample ((-), (s), (s²))",
+    max_rate_per_s: tuple[NonNegative, NonNegative, NonNegative] = Field(
+        (100.0, 2.5, 0.05),
+        description=(
+            "largest rate of change of (a0, a1, a2) ((1/s), (s/s), (s²/s)); MRC, the limit per "
+            "sample, is this times dt ((0.2, 0.005, 1e-4) at 500 Hz)"
+        ),
     )
     a0_bounds: tuple[float, float] = Field((0.7, 1.3), description="a0 range (-)")
     a1_bounds: tuple[float, float] = Field((0.0, 0.08), description="a1 range (s)")

@@ -15,10 +15,13 @@ model ``ATS_setup.m`` / ``RT_TestMV_ATS.slx``):
 - command and measurement pass through the same low-pass filter (6th-order Butterworth,
   20 Hz, zero-order-hold discretised as the authors' ``c2d``) so the filter lag cancels;
   ẋ_m and ẍ_m are backward differences of the filtered x_m;
-- the window is t_l = 1 s, thinned to every SN-th sample (SN = 4 at 500 Hz: q = 125 rows);
+- the window is t_l = 1 s, thinned to every SN-th sample, one row per 8 ms (SN = 4 at 500 Hz,
+  8 at 1 kHz: q = 125 rows);
 - a fit that is singular or not finite keeps the previous coefficients;
 - adaptation starts when |x_m| first exceeds a threshold (0.25 mm) and stays on;
-- each coefficient moves by at most MRC_i per sample and stays inside a box.
+- each coefficient moves by at most MRC_i per sample and stays inside a box; MRC_i is a rate
+  per second times dt, (0.2, 0.005, 1e-4) at 500 Hz, so the coefficients may move as fast per
+  second at any loop rate.
 
 Cost per sample: the window is held as SN interleaved ring buffers of q rows
 ``[x_m, ẋ_m, ẍ_m, u_c]`` (sample k goes to ring ``k mod SN``, whose rows are then exactly the
@@ -87,8 +90,12 @@ class Ats:
     ----------
     filter : Lti
         The discrete low-pass applied to both command and measurement.
+    thinning : int
+        SN, the samples between two rows of the thinned window (-).
     q : int
         Rows of the thinned window (-).
+    max_step : tuple of float
+        MRC, the largest change of (a0 (-), a1 (s), a2 (s²)) per sample.
     n_fits : int
         Accepted refits so far (-).
     n_singular : int
@@ -123,11 +130,13 @@ class Ats:
         "active",
         "dt",
         "filter",
+        "max_step",
         "n_fits",
         "n_invalid",
         "n_singular",
         "params",
         "q",
+        "thinning",
     )
 
     def __init__(self, params: AtsParams | None = None, dt: float = 0.002) -> None:
@@ -137,11 +146,13 @@ class Ats:
         self.params = p
         self.dt = float(dt)
         n_window = round(p.window / self.dt)
-        self.q = n_window // p.thinning
+        sn = max(1, round(p.thinning_s / self.dt))
+        self.thinning = sn
+        self.q = n_window // sn
         if self.q < 3:
             raise ValueError(
-                f"window {p.window} s at dt = {dt} s thinned by {p.thinning} leaves {self.q} "
-                "rows; the fit needs at least 3"
+                f"window {p.window} s at dt = {dt} s thinned by {sn} (thinning_s = "
+                f"{p.thinning_s} s) leaves {self.q} rows; the fit needs at least 3"
             )
         self.filter = butterworth_lowpass(p.filter_order, p.filter_cutoff_hz, self.dt)
         nf = self.filter.order
@@ -155,15 +166,20 @@ class Ats:
         # two filter channels as columns: 0 command, 1 measurement; ping-pong buffers
         self._fz = np.zeros((nf + 1, 2))
         self._fw = np.zeros((nf + 1, 2))
-        self._ring = np.zeros((p.thinning, self.q, 4))
-        self._rings = [self._ring[c] for c in range(p.thinning)]
+        self._ring = np.zeros((sn, self.q, 4))
+        self._rings = [self._ring[c] for c in range(sn)]
         self._ringT = [r.T for r in self._rings]
         self._G = np.zeros((4, 4))
         self._g = self._G.ravel()
-        self._idx = [0] * p.thinning
+        self._idx = [0] * sn
         lo = (p.a0_bounds[0], p.a1_bounds[0], p.a2_bounds[0])
         hi = (p.a0_bounds[1], p.a1_bounds[1], p.a2_bounds[1])
-        self._lim = (lo, hi, tuple(p.max_rate))
+        self.max_step = (
+            p.max_rate_per_s[0] * self.dt,
+            p.max_rate_per_s[1] * self.dt,
+            p.max_rate_per_s[2] * self.dt,
+        )
+        self._lim = (lo, hi, self.max_step)
         self.reset()
 
     # ------------------------------------------------------------------ state

@@ -67,15 +67,17 @@ def test_tracking_error_and_residual_delay(runs: dict, mode: str) -> None:
 
 def test_rate_limits_and_bounds_are_honoured(runs: dict) -> None:
     p = AtsParams()
+    assert Ats(p, DT).max_step == (0.2, 0.005, 1e-4)  # domain.md §1's MRC at 500 Hz, exactly
     for r in runs["given"], runs["differenced"]:
         steps = np.abs(np.diff(r.coefficients, axis=0))
-        assert np.all(steps <= np.array(p.max_rate) * (1 + 1e-12))
+        assert np.all(steps <= np.array(p.max_rate_per_s) * DT * (1 + 1e-12))
         for i, (lo, hi) in enumerate((p.a0_bounds, p.a1_bounds, p.a2_bounds)):
             assert lo <= r.coefficients[:, i].min() and r.coefficients[:, i].max() <= hi
 
 
 def test_slow_rate_limit_ramps_at_exactly_the_limit() -> None:
-    p = AtsParams(max_rate=(1e-4, 1e-6, 1e-8), expected_delay=0.0, initial_a2=0.0)
+    # per second; per 2 ms sample (1e-4, 1e-6, 1e-8)
+    p = AtsParams(max_rate_per_s=(0.05, 5e-4, 5e-6), expected_delay=0.0, initial_a2=0.0)
     r = simulate_tracking(X_T[:2000], Actuator(dt=DT), Ats(p, DT), velocity=V_T[:2000])
     d = np.diff(r.coefficients[:, 1])
     started = np.flatnonzero(d)[0]
@@ -196,3 +198,33 @@ def test_bad_parameters_are_rejected() -> None:
         Ats(AtsParams(window=0.01), DT)
     with pytest.raises(ValueError, match="differs"):
         simulate_tracking(X_T[:10], Actuator(dt=DT), Ats(dt=0.001))
+
+
+def test_the_same_parameters_identify_the_same_way_at_1_khz() -> None:
+    """Thinning and rate limits are in seconds: at 1 kHz SN doubles, MRC per sample halves,
+    and the fit converges to the same coefficients on the same plant and target."""
+    dt = 0.001
+    ats = Ats(dt=dt)
+    assert (Ats(dt=DT).thinning, Ats(dt=DT).q) == (4, 125)
+    assert (ats.thinning, ats.q) == (8, 125)
+    assert ats.max_step == pytest.approx((0.1, 0.0025, 5e-5), rel=1e-15)
+    t = np.arange(round(T[-1] / dt) + 1) * dt
+    x = A1 * np.sin(W1 * t) + A2 * np.sin(W2 * t)
+    v = A1 * W1 * np.cos(W1 * t) + A2 * W2 * np.cos(W2 * t)
+    r = simulate_tracking(x, Actuator(dt=dt), ats, velocity=v)
+    settled = t >= 10.0
+    c = r.coefficients[settled].mean(axis=0)
+    # as at 500 Hz (1.018, 26.4 ms), less the half step of zero-order hold that 1 ms saves
+    assert c[0] == pytest.approx(1.018, abs=0.002)
+    assert c[1] == pytest.approx(0.0264 - 0.0005, abs=0.0002)
+    assert nrmse(x[settled], r.measured[settled]) < 0.0041
+    assert abs(cross_correlation_delay(x[settled], r.measured[settled], dt)) < 1e-3
+    per_second = np.abs(np.diff(r.coefficients, axis=0)).max(axis=0) / dt
+    assert np.all(per_second <= np.array(AtsParams().max_rate_per_s) * (1 + 1e-12))
+
+
+def test_thinning_rounds_to_whole_samples() -> None:
+    assert Ats(AtsParams(thinning_s=0.008), 1 / 600).thinning == 5  # 4.8 samples
+    assert Ats(AtsParams(thinning_s=0.0001), DT).thinning == 1
+    with pytest.raises(ValueError, match="thinned by 200"):
+        Ats(AtsParams(thinning_s=0.4), DT)
