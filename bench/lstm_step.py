@@ -166,7 +166,12 @@ def run(
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--model", type=Path, default=None, help="model folder (default: bundled)")
+    ap.add_argument(
+        "--model",
+        type=Path,
+        default=None,
+        help="model folder or bundled:NAME (default: bundled:500hz)",
+    )
     ap.add_argument("--steps", type=int, default=20_000, help="timed stateful steps")
     ap.add_argument("--windowed-steps", type=int, default=1500, help="timed windowed steps")
     ap.add_argument("--windows", type=int, nargs="+", default=[260, 500], help="window sizes N")

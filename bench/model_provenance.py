@@ -1,11 +1,15 @@
 """Rebuild the dataset a model was trained on and check its content hash matches the model's.
 
-Usage: python bench/model_provenance.py [--model DIR] [--workers 2] [--keep DIR] [--json]
+Usage: python bench/model_provenance.py [--model DIR | bundled:NAME] [--workers 2] [--keep DIR]
+                                       [--json]
 
-The model folder (default: the bundled ``daemon/data/model``) records the content hash of its
-training dataset and the configuration and generator settings the dataset was built with.
-This script builds that dataset again from the current code (``rths dataset build`` with the
-recorded configuration, into a temporary folder unless ``--keep``), prints both hashes and the
+The model folder (default: the bundled 500 Hz model ``daemon/data/model``; ``--model
+bundled:1khz`` the 1 kHz one) records the content hash of its training dataset and the
+configuration and generator settings the dataset was built with. This script builds that
+dataset again from the current code (``rths dataset build`` with the recorded configuration's
+physics and dataset sections — the only ones the data depends on, so a later change to the
+loop's settings does not make an old record unreadable — into a temporary folder unless
+``--keep``), prints both hashes and the
 wall time, and exits 1 if they differ: then the bundled model was trained on data the current
 physics model no longer produces, and should be retrained (README, "The bundled model").
 The hash changes with the last bit of any value, and another CPU can round differently; so a
@@ -27,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from daemon.config.root import config_from_mapping
 from daemon.store.dataset import dataset_fingerprint, fingerprint_deviation
 from daemon.store.model import default_model_path, load_model
-from daemon.workflows.dataset_build import build_dataset
+from daemon.workflows.dataset_build import PHYSICS_SECTIONS, build_dataset
 
 FINGERPRINT_TOLERANCE = 1e-6
 """Largest relative difference of the per-condition peaks that still counts as the same data."""
@@ -35,10 +39,13 @@ FINGERPRINT_TOLERANCE = 1e-6
 
 def run(model_dir: Path, workers: int, keep: Path | None) -> dict[str, object]:
     model = load_model(model_dir)
+    model_dir = model.path
     ds = model.meta["dataset"]
     if not ds.get("config"):
         raise SystemExit(f"{model_dir}: model.json does not record the dataset's configuration")
-    cfg = config_from_mapping(ds["config"], f"{model_dir}/model.json dataset.config")
+    recorded = ds["config"]
+    sections = {k: recorded[k] for k in (*PHYSICS_SECTIONS, "dataset") if k in recorded}
+    cfg = config_from_mapping(sections, f"{model_dir}/model.json dataset.config")
     gen = ds.get("generator") or {}
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="rths-provenance-") as tmp:
@@ -73,7 +80,12 @@ def run(model_dir: Path, workers: int, keep: Path | None) -> dict[str, object]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--model", type=Path, default=default_model_path(), help="model folder")
+    ap.add_argument(
+        "--model",
+        type=Path,
+        default=default_model_path(),
+        help="model folder or bundled:NAME (default: bundled:500hz, daemon/data/model)",
+    )
     ap.add_argument("--workers", type=int, default=2, help="dataset build worker processes")
     ap.add_argument("--keep", type=Path, default=None, help="build into this folder and keep it")
     ap.add_argument("--json", action="store_true", help="print JSON")

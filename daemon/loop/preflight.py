@@ -57,9 +57,17 @@ def preflight(cfg: RthsConfig, source: str = "configuration") -> None:
 
 
 def _check_model(cfg: RthsConfig) -> list[FieldError]:
-    from daemon.store.model import default_model_path, load_model, trained_physics_fields
+    from daemon.store.model import (
+        bundled_models_text,
+        load_model,
+        resolve_model_path,
+        trained_physics_fields,
+    )
 
-    path = cfg.numerical.model or default_model_path()
+    try:
+        path = resolve_model_path(cfg.numerical.model, cfg.step_dt)
+    except InputError as exc:
+        return [FieldError("numerical.model", str(cfg.numerical.model), str(exc))]
     if not Path(path).is_dir():
         return [FieldError("numerical.model", str(path), "no such model folder")]
     try:
@@ -71,7 +79,9 @@ def _check_model(cfg: RthsConfig) -> list[FieldError]:
             FieldError(
                 "numerical.model",
                 str(path),
-                f"trained at dt = {art.dt} s, the loop steps at {cfg.step_dt} s",
+                f"the model was trained at dt = {art.dt:g} s, the loop steps at dt = "
+                f"{cfg.step_dt:g} s (simulation.output_rate_hz = "
+                f"{cfg.simulation.output_rate_hz:g}); the bundled models: {bundled_models_text()}",
             )
         ]
     return [

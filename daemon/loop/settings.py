@@ -234,7 +234,12 @@ class NumericalConfig(_Section):
         ),
     )
     model: Path | None = Field(
-        None, description="LSTM model folder; None: the bundled model (daemon/data/model)"
+        None,
+        description=(
+            "LSTM model folder, or 'bundled:500hz' / 'bundled:1khz' for a bundled model "
+            "(daemon/data/model, daemon/data/model-1khz); None: the bundled model trained at "
+            "the simulation's dt"
+        ),
     )
     outside_training: bool = Field(
         False,
@@ -244,6 +249,19 @@ class NumericalConfig(_Section):
             "runs only, e.g. bench/loop.py's lengthened route"
         ),
     )
+
+    @field_validator("model")
+    @classmethod
+    def _bundled_name(cls, v: Path | None) -> Path | None:
+        from daemon.errors import InputError
+        from daemon.store.model import BUNDLED_PREFIX, bundled_model_path
+
+        if v is not None and str(v).startswith(BUNDLED_PREFIX):
+            try:
+                bundled_model_path(str(v)[len(BUNDLED_PREFIX) :])
+            except InputError as exc:
+                raise ValueError(str(exc)) from None
+        return v
 
 
 class ControllerConfig(_Section):

@@ -142,17 +142,23 @@ class LstmBackend:
     """
 
     def __init__(self, cfg: RthsConfig) -> None:
-        from daemon.store.model import default_model_path, load_model, trained_physics_mismatch
+        from daemon.store.model import (
+            bundled_models_text,
+            load_model,
+            resolve_model_path,
+            trained_physics_mismatch,
+        )
         from substructures.vehicle import Vehicle
 
-        path = cfg.numerical.model or default_model_path()
+        self.dt = cfg.simulation.dt
+        path = resolve_model_path(cfg.numerical.model, self.dt)
         self.artifact = load_model(path)
         self.predictor = self.artifact.predictor()
-        self.dt = cfg.simulation.dt
         if abs(self.artifact.dt - self.dt) > 1e-12:
             raise ValueError(
-                f"model {path} was trained at dt = {self.artifact.dt} s, the loop steps at "
-                f"{self.dt} s (simulation.output_rate_hz)"
+                f"model {path} was trained at dt = {self.artifact.dt:g} s, the loop steps at "
+                f"dt = {self.dt:g} s (simulation.output_rate_hz = "
+                f"{cfg.simulation.output_rate_hz:g}); the bundled models: {bundled_models_text()}"
             )
         wrong = trained_physics_mismatch(self.artifact.meta, cfg.model_dump(mode="json"))
         if wrong and not cfg.numerical.outside_training:

@@ -38,12 +38,17 @@ if TYPE_CHECKING:
     from substructures.lstm.network import LstmNet
 
 __all__ = [
+    "BUNDLED_MODELS",
+    "BUNDLED_PREFIX",
     "MODEL_FORMAT",
     "MODEL_FORMAT_VERSION",
     "TRAINED_PHYSICS",
     "ModelArtifact",
+    "bundled_model_path",
+    "bundled_models_text",
     "default_model_path",
     "load_model",
+    "resolve_model_path",
     "save_model",
     "trained_physics_fields",
     "trained_physics_mismatch",
@@ -55,9 +60,69 @@ WEIGHTS = "weights.safetensors"
 MODEL_JSON = "model.json"
 
 
+BUNDLED_PREFIX = "bundled:"
+"""``numerical.model = "bundled:NAME"`` (or ``--model bundled:NAME``) names a bundled model."""
+
+BUNDLED_MODELS: dict[str, tuple[str, float]] = {
+    "500hz": ("model", 0.002),
+    "1khz": ("model-1khz", 0.001),
+}
+"""The models shipped in ``daemon/data/``: name → (folder, the dt (s) it was trained at). Both
+are the default 135-condition dataset's crossings (README, "The bundled LSTM models")."""
+
+
+def bundled_model_path(name: str) -> Path:
+    """The folder of the bundled model ``name`` (a key of :data:`BUNDLED_MODELS`).
+
+    Raises
+    ------
+    InputError
+        No bundled model has that name (the names are listed).
+    """
+    if name not in BUNDLED_MODELS:
+        known = ", ".join(f"{BUNDLED_PREFIX}{n}" for n in BUNDLED_MODELS)
+        raise InputError(f"no bundled model {BUNDLED_PREFIX}{name}; the bundled models: {known}")
+    return Path(__file__).resolve().parents[1] / "data" / BUNDLED_MODELS[name][0]
+
+
 def default_model_path() -> Path:
-    """The bundled default model, ``daemon/data/model/``."""
-    return Path(__file__).resolve().parents[1] / "data" / "model"
+    """The bundled default model, ``daemon/data/model/`` (500 Hz, ``bundled:500hz``)."""
+    return bundled_model_path("500hz")
+
+
+def resolve_model_path(model: str | Path | None, dt: float | None = None) -> Path:
+    """The model folder a ``numerical.model`` value names.
+
+    Parameters
+    ----------
+    model
+        A folder; ``"bundled:NAME"`` for a bundled model; None for the bundled model trained at
+        ``dt`` (``bundled:500hz`` when ``dt`` is None or no bundled model has that step, which
+        the loop's dt check then refuses, naming both steps).
+    dt
+        The loop's step (s).
+
+    Raises
+    ------
+    InputError
+        ``bundled:NAME`` with an unknown NAME.
+    """
+    if model is None:
+        for name, (_, trained_dt) in BUNDLED_MODELS.items():
+            if dt is not None and abs(trained_dt - dt) <= 1e-12:
+                return bundled_model_path(name)
+        return default_model_path()
+    text = str(model)
+    if text.startswith(BUNDLED_PREFIX):
+        return bundled_model_path(text[len(BUNDLED_PREFIX) :])
+    return Path(model)
+
+
+def bundled_models_text() -> str:
+    """``"bundled:500hz (dt = 0.002 s), bundled:1khz (dt = 0.001 s)"``, for error messages."""
+    return ", ".join(
+        f"{BUNDLED_PREFIX}{name} (dt = {dt:g} s)" for name, (_, dt) in BUNDLED_MODELS.items()
+    )
 
 
 @dataclass(frozen=True)
@@ -226,7 +291,7 @@ def save_model(
     """
     from safetensors.numpy import save_file
 
-    folder = Path(path)
+    folder = resolve_model_path(path)
     source = f"model {folder}"
     if "content_hash" not in dataset:
         raise InputError(f"{source}: the dataset's content_hash is needed")
@@ -271,6 +336,8 @@ def save_model(
 def load_model(path: str | Path) -> ModelArtifact:
     """Read a model folder, checking format, version, feature layout, weights and shapes.
 
+    ``path`` may name a bundled model, ``"bundled:NAME"`` (:func:`resolve_model_path`).
+
     Raises
     ------
     InputError
@@ -279,7 +346,7 @@ def load_model(path: str | Path) -> ModelArtifact:
         weights that changed since ``model.json`` was written, or a tensor of the wrong name,
         shape or dtype.
     """
-    folder = Path(path)
+    folder = resolve_model_path(path)
     source = f"model {folder}"
     if not folder.is_dir():
         raise InputError(f"{source}: no such folder")

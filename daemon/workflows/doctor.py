@@ -522,11 +522,12 @@ def check_zenoh(cfg: RthsConfig, timeout_s: float) -> Check:
 
 def check_model(cfg: RthsConfig) -> Check:
     from daemon.errors import InputError
-    from daemon.store.model import default_model_path, load_model
+    from daemon.store.model import load_model, resolve_model_path
 
-    path = Path(cfg.numerical.model or default_model_path())
     needed = cfg.numerical.backend == "lstm"
+    path = Path(str(cfg.numerical.model))
     try:
+        path = resolve_model_path(cfg.numerical.model, cfg.step_dt)
         art = load_model(path)
     except InputError as exc:
         status: Status = "fail" if needed else "warn"
