@@ -4,8 +4,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
+
 from daemon.config.root import load_config
+from daemon.store.model import bundled_model_path, resolve_model_path
 from daemon.transport.security import non_loopback
+from substructures.controller.ats import Ats
 
 DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
 
@@ -20,6 +24,31 @@ def test_multihost_example_is_tls_with_access_control_through_a_router() -> None
     assert not z.multicast_scouting
     assert cfg.loop.hang_limit <= 25 and cfg.loop.abort_consecutive <= 25  # ≤ 50 ms at 500 Hz
     assert "rig" not in cfg.loop.spawn
+
+
+def test_the_1_khz_bench_is_bench_toml_at_1_ms_with_its_step_counts_doubled() -> None:
+    base, fast = load_config(DEPLOY / "bench.toml"), load_config(DEPLOY / "bench-1khz.toml")
+    assert fast.step_dt == fast.tick_period == fast.deadline == 0.001 and fast.loop.rate_hz is None
+    # the same physics sub-step (0.2 ms) as the 500 Hz default
+    assert fast.step_dt / fast.simulation.substeps == pytest.approx(
+        base.step_dt / base.simulation.substeps
+    )
+    assert resolve_model_path(fast.numerical.model, fast.step_dt) == bundled_model_path("1khz")
+    # counted in steps: the same time at twice the rate (50 ms without a fresh force)
+    assert fast.loop.abort_consecutive == fast.loop.hang_limit == 50
+    assert fast.loop.abort_consecutive * fast.step_dt == base.loop.abort_consecutive * base.step_dt
+    assert fast.loop.hang_limit * fast.step_dt == base.loop.hang_limit * base.step_dt
+    assert fast.rig.interlock.watchdog_steps * fast.step_dt == pytest.approx(
+        base.rig.interlock.watchdog_steps * base.step_dt
+    )
+    # in seconds: unchanged
+    for name in ("ratio_window_s", "abort_ratio", "safe_stop_ramp_s", "duration_s"):
+        assert getattr(fast.loop, name) == getattr(base.loop, name), name
+    assert fast.controller == base.controller and fast.rt == base.rt
+    assert fast.zenoh == base.zenoh and fast.rig.law == base.rig.law
+    # the ATS window keeps its 125 rows and its per-second rate limits
+    ats, ats500 = Ats(fast.controller.ats, fast.step_dt), Ats(base.controller.ats, base.step_dt)
+    assert (ats.thinning, ats.q) == (8, ats500.q) == (8, 125)
 
 
 def test_every_example_config_loads() -> None:
