@@ -63,7 +63,7 @@ class LstmParams(BaseModel):
         "tbptt", description="truncated BPTT with carried state, or random warm-up windows"
     )
     chunk_length: Annotated[int, Field(ge=2)] = Field(
-        250, description="steps per TBPTT chunk / per loss window (steps, 2 ms each)"
+        250, description="steps per TBPTT chunk / per loss window (steps of the dataset's dt)"
     )
     warmup_steps: Annotated[int, Field(ge=0)] = Field(
         500, description="windows mode: steps run from zero state before the loss counts"

@@ -90,6 +90,28 @@ def test_preflight_refuses_the_bundled_lstm_for_another_bridge_or_speed() -> Non
     preflight(phys)  # the physics model runs any bridge
 
 
+def test_preflight_refuses_a_model_trained_at_another_dt_naming_both() -> None:
+    at_1khz = {"simulation": {"output_rate_hz": 1000.0, "substeps": 5}}
+    with pytest.raises(ConfigError) as info:
+        preflight(config_from_mapping({**at_1khz, "numerical": {"model": "bundled:500hz"}}))
+    (err,) = info.value.errors
+    assert err.location == "numerical.model" and err.value.endswith("data/model")
+    assert "trained at dt = 0.002 s, the loop steps at dt = 0.001 s" in err.reason
+    assert "output_rate_hz = 1000" in err.reason and "bundled:1khz (dt = 0.001 s)" in err.reason
+    # unset, the bundled model of the run's dt; at a rate with none, the 500 Hz one is refused
+    preflight(config_from_mapping(at_1khz))
+    preflight(config_from_mapping({**at_1khz, "numerical": {"model": "bundled:1khz"}}))
+    with pytest.raises(ConfigError) as info:
+        preflight(config_from_mapping({"simulation": {"output_rate_hz": 750.0}}))
+    assert "trained at dt = 0.002 s, the loop steps at dt = 0.00133" in info.value.errors[0].reason
+
+
+def test_an_unknown_bundled_model_is_refused_when_the_config_loads() -> None:
+    errs = _locations({"numerical": {"model": "bundled:2khz"}})
+    assert "no bundled model bundled:2khz" in errs["numerical.model"].reason
+    assert "bundled:500hz, bundled:1khz" in errs["numerical.model"].reason
+
+
 def test_preflight_port_in_use_and_remote_nodes_need_a_fixed_port() -> None:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

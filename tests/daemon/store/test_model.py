@@ -11,7 +11,14 @@ import pytest
 from safetensors.numpy import load_file, save_file
 
 from daemon.errors import InputError
-from daemon.store.model import load_model, save_model
+from daemon.store.model import (
+    BUNDLED_MODELS,
+    bundled_model_path,
+    default_model_path,
+    load_model,
+    resolve_model_path,
+    save_model,
+)
 from substructures.lstm.architecture import LstmArchitecture
 from substructures.lstm.normalisation import Normalisation
 
@@ -232,3 +239,23 @@ def test_trained_physics_mismatch_names_each_field() -> None:
         "simulation.speed_kmh: 300.0 (the model: 250.0)",
     ]
     assert trained_physics_mismatch({"dataset": {}}, other) == []  # a synthetic dataset's model
+
+
+@pytest.mark.parametrize("name", sorted(BUNDLED_MODELS))
+def test_each_bundled_model_loads_at_the_dt_its_name_promises(name: str) -> None:
+    m = load_model(f"bundled:{name}")
+    assert m.path == bundled_model_path(name)
+    assert m.dt == BUNDLED_MODELS[name][1]
+    # the rail delays are the three wheelsets behind the front one, in steps of the model's dt
+    assert list(m.architecture.rail_delays) == [round(d * 0.002 / m.dt) for d in (18, 126, 144)]
+
+
+def test_resolve_model_path() -> None:
+    assert resolve_model_path(None) == default_model_path() == bundled_model_path("500hz")
+    assert resolve_model_path(None, 0.002) == default_model_path()
+    assert resolve_model_path(None, 0.001) == bundled_model_path("1khz")
+    assert resolve_model_path(None, 1 / 750) == default_model_path()  # refused by its dt later
+    assert resolve_model_path("bundled:1khz") == bundled_model_path("1khz")
+    assert resolve_model_path(Path("runs/m")) == Path("runs/m")
+    with pytest.raises(InputError, match="no bundled model bundled:x; the bundled models: bundled"):
+        resolve_model_path("bundled:x")
