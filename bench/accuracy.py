@@ -13,9 +13,10 @@ numerics: ``run_chain`` in one process (the twin of a live run with no deadline 
 
 Example::
 
-    python bench/accuracy.py --json                   # the whole crossing, physics backend
+    python bench/accuracy.py --json                   # the whole crossing, the bundled LSTM
+    python bench/accuracy.py --backend physics        # the physics model in the loop
     python bench/accuracy.py --log runs/<id>.mcap     # a live run against its reference
-    python bench/accuracy.py -c cfg.toml --backend lstm
+    python bench/accuracy.py -c deploy/bench-1khz.toml  # at 1 kHz: the 1 kHz LSTM, 1 ms steps
 """
 
 from __future__ import annotations
