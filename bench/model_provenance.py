@@ -9,12 +9,12 @@ configuration and generator settings the dataset was built with. This script bui
 dataset again from the current code (``rths dataset build`` with the recorded configuration's
 physics and dataset sections — the only ones the data depends on, so a later change to the
 loop's settings does not make an old record unreadable — into a temporary folder unless
-``--keep``), prints both hashes and the
-wall time, and exits 1 if they differ: then the bundled model was trained on data the current
-physics model no longer produces, and should be retrained (README, "The bundled model").
-The hash changes with the last bit of any value, and another CPU can round differently; so a
-differing hash whose per-condition output peaks (recorded in model.json) agree within 1e-6
-relative is reported as the same data, not identical bits.
+``--keep``), prints both hashes and the wall time, and exits 1 if they differ: then the model
+was trained on data the current physics model no longer produces, and should be retrained
+(README, "The bundled LSTM models" and "1 kHz"). The hash changes with the last bit of any
+value, and another CPU can round differently; so a differing hash whose per-condition output
+peaks (recorded in model.json) agree within 1e-6 relative is reported as the same data, not
+identical bits.
 """
 
 from __future__ import annotations
