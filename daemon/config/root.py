@@ -89,6 +89,35 @@ class RthsConfig(Params):
         d = self.loop.deadline_s
         return self.tick_period if d is None else d
 
+    @model_validator(mode="before")
+    @classmethod
+    def _older_names(cls, data: Any) -> Any:
+        """Configurations written before the ATS settings were in seconds (a run's
+        ``config.json``, a model's dataset config) still load: ``controller.ats.thinning``
+        (samples) and ``max_rate`` (per sample) at the configuration's own dt become
+        ``thinning_s`` and ``max_rate_per_s``."""
+        if not isinstance(data, dict):
+            return data
+        ats = (data.get("controller") or {}).get("ats")
+        if not isinstance(ats, dict) or not ({"thinning", "max_rate"} & ats.keys()):
+            return data
+        sim = data.get("simulation") or {}
+        rate = sim.get("output_rate_hz") if isinstance(sim, dict) else None
+        if not isinstance(rate, int | float) or rate <= 0:
+            rate = SimulationParams.model_fields["output_rate_hz"].default
+        ats = dict(ats)
+        thinning = ats.pop("thinning", None)
+        if isinstance(thinning, int | float) and "thinning_s" not in ats:
+            ats["thinning_s"] = thinning / rate
+        max_rate = ats.pop("max_rate", None)
+        if isinstance(max_rate, list | tuple) and "max_rate_per_s" not in ats:
+            ats["max_rate_per_s"] = [
+                v * rate if isinstance(v, int | float) else v for v in max_rate
+            ]
+        controller = dict(data["controller"])
+        controller["ats"] = ats
+        return {**data, "controller": controller}
+
     @model_validator(mode="after")
     def _finite(self) -> RthsConfig:
         # what a mapping holds is checked before validation (config_from_mapping); this catches

@@ -112,3 +112,16 @@ def test_the_bounds_leave_the_settings_the_tests_and_benches_use(tmp_path: Path)
     f.write_text("[loop]\nabort_consecutive = 100000\nhang_steps = 20\n[lstm]\nseed = 4294967295\n")
     cfg = load_config(f)
     assert cfg.loop.abort_consecutive == 100_000 and cfg.lstm.seed == 2**32 - 1
+
+
+def test_a_configuration_written_with_per_sample_ats_settings_still_loads() -> None:
+    """A run's config.json or a model's dataset config from before the ATS settings were in
+    seconds: thinning (samples) and max_rate (per sample) at that configuration's dt."""
+    from daemon.config.root import config_from_mapping
+
+    old = {"controller": {"ats": {"thinning": 4, "max_rate": [0.2, 0.005, 1e-4]}}}
+    ats = config_from_mapping(old).controller.ats
+    assert ats.thinning_s == 4 / 500 and ats.max_rate_per_s == (0.2 * 500, 0.005 * 500, 1e-4 * 500)
+    at_1khz = {**old, "simulation": {"output_rate_hz": 1000.0, "substeps": 5}}
+    assert config_from_mapping(at_1khz).controller.ats.thinning_s == 4 / 1000
+    assert config_from_mapping({}).controller.ats == ats  # the defaults, the same way
