@@ -184,9 +184,10 @@ class ZenohConfig(Params):
                 (
                     "zenoh.lowlatency",
                     True,
-                    "Zenoh's low-latency transport does not hold the loop's peer mesh together "
-                    "(the nodes' liveliness tokens vanish as they come up: every run faulted at "
-                    "step 0 when tried); leave it off in peer mode",
+                    "Zenoh's low-latency transport does not hold the loop's peer mesh together: "
+                    "when two peers' duplicate links are resolved, the closing one withdraws a "
+                    "liveliness token the kept one has just declared again (node up, up again, "
+                    "vanished 2 ms later: the run faults at step 0); leave it off in peer mode",
                 ),
             )
         if problems:  # reported at their own location by daemon.config.root.field_errors
