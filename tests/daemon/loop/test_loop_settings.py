@@ -39,7 +39,7 @@ def test_unknown_backend_unstable_plant_and_long_deadline_name_their_fields() ->
     assert "unstable" in errs["controller.actuator"].reason
     errs = _locations({"loop": {"deadline_s": 0.0025}})
     assert errs["loop.deadline_s"].value == 0.0025
-    assert "longer than the tick period 2 ms" in errs["loop.deadline_s"].reason
+    assert "longer than the step period 2 ms" in errs["loop.deadline_s"].reason
     # a faster pacing rate shortens the period the deadline is checked against
     errs = _locations({"loop": {"rate_hz": 1000.0, "deadline_s": 0.0015}})
     assert "1 ms" in errs["loop.deadline_s"].reason
