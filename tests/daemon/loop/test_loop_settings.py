@@ -40,9 +40,12 @@ def test_unknown_backend_unstable_plant_and_long_deadline_name_their_fields() ->
     errs = _locations({"loop": {"deadline_s": 0.0025}})
     assert errs["loop.deadline_s"].value == 0.0025
     assert "longer than the step period 2 ms" in errs["loop.deadline_s"].reason
-    # a faster pacing rate shortens the period the deadline is checked against
-    errs = _locations({"loop": {"rate_hz": 1000.0, "deadline_s": 0.0015}})
-    assert "1 ms" in errs["loop.deadline_s"].reason
+    # the pacing rate sets the period the deadline is checked against (a time-scaled run)
+    errs = _locations({"loop": {"rate_hz": 250.0, "deadline_s": 0.005}})
+    assert "4 ms" in errs["loop.deadline_s"].reason
+    assert (
+        config_from_mapping({"loop": {"rate_hz": 250.0, "deadline_s": 0.0035}}).deadline == 0.0035
+    )
 
 
 def test_load_cell_and_endpoint_fields() -> None:
