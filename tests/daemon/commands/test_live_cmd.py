@@ -47,7 +47,7 @@ def _run_config(tmp_path: Path, **zenoh: Any) -> Path:
         "bridge": {"kind": "simply_supported"},
         "numerical": {"backend": "physics"},
         "loop": {
-            "duration_s": 1.0, "abort_consecutive": 100_000, "abort_ratio": 1.0,
+            "duration_s": 1.0, "abort_consecutive": 100_000, "abort_ratio": 1.0, "miss_budget": 1.0,
             "safe_stop_ramp_s": 0.1, "startup_timeout_s": 60.0,
         },
         "zenoh": zenoh,

@@ -216,7 +216,13 @@ def _deploy_cfg(name: str, **loop: Any) -> RthsConfig:
 
     data = load_config(DEPLOY / name).model_dump(mode="json")
     data["loop"].update(
-        {"duration_s": 2.0, "abort_consecutive": 100_000, "abort_ratio": 1.0, "hang_steps": None}
+        {
+            "duration_s": 2.0,
+            "abort_consecutive": 100_000,
+            "abort_ratio": 1.0,
+            "miss_budget": 1.0,
+            "hang_steps": None,
+        }
     )
     data["loop"].update(loop)
     data["rig"]["interlock"]["watchdog_steps"] = 100  # the emulator is starved now and then
