@@ -8,11 +8,10 @@ and every node's output reaches the supervisor on the side. The supervisor
 2. closes each step k once its outputs are in — NumericalOutput(k), ControllerOutput(k),
    RigOutput(k), and NumericalOutput(k+1), which says whether step k's force made its deadline
    — or once each missing one is known lost (its node's output of a later step came: a
-   publisher's messages arrive in order), or the node has been silent for ``loop.hang_steps``
-   periods (a hang, a fault); what never came is named in the record. Every output that came,
+   publisher's messages arrive in order), or after the node's silence outlasted the hang limit
+   (at most 250 ms); what never came is named in the record. Every output that came,
    on time or late, is in the step's :class:`~messages.records.StepRecord`. Silence is judged
-   only while the supervisor itself runs on time (a pass that woke late looks again at the
-   next);
+   only while the supervisor itself runs on time (after a wake-up 5 ms late, not for 20 ms);
 3. enforces the deadline policy on the verdicts (:class:`~daemon.loop.policy.MissPolicy`:
    misses in a row, or a ratio over a window), and watches for faults: a node's liveliness token
    gone, a node hung (its outputs stopped while its token stayed: the first silent node of the
@@ -79,9 +78,13 @@ _WAKE_S = 0.001
 _WAKE_NS = round(_WAKE_S * 1e9)
 _AHEAD = 2
 """Steps an output may be ahead of the latest NumericalOutput seen (-)."""
+_HORIZON_MAX_NS = 250_000_000
+"""The longest a step's record waits for an output of a silent node (ns)."""
 _STALE_NS = 5_000_000
 """A main-thread wake this much later than planned (ns) means the supervisor itself was not
-running: what it has received may lag what was sent, so it judges no silence that pass."""
+running: what it has received may lag what was sent."""
+_SETTLE_NS = 20_000_000
+"""After such a wake, how long the supervisor runs on time before it judges silence (ns)."""
 
 
 class StopFlags:
@@ -185,8 +188,10 @@ class _RunState:
         self.period_ns = round(cfg.tick_period * 1e9)
         self.deadline_ns = round(cfg.deadline * 1e9)
         self.hang_ns = cfg.loop.hang_limit * self.period_ns
-        self.horizon_ns = self.hang_ns
-        """How long a step's record waits for an output of a silent node (ns): the hang limit."""
+        self.horizon_ns = min(self.hang_ns, _HORIZON_MAX_NS)
+        """How long a step's record waits for an output of a silent node (ns), counted only
+        while the supervisor runs on time (a rig's last output may never come: its safe stop
+        can reach it first)."""
         window = max(1, round(cfg.loop.ratio_window_s / cfg.tick_period))
         self.policy = MissPolicy(cfg.loop.abort_consecutive, cfg.loop.abort_ratio, window)
         self.latency_us = np.full(n, np.nan)
@@ -522,12 +527,15 @@ class Supervisor:
         self._start_ns = mono()
         cmd_pub.put(self.encoder.encode(Command(CommandAction.START, Reason.NONE, 0.0), 0))
         reason: Reason | None = None
-        planned = mono()
+        planned = stalled = mono()
         while run.next < n:
             now = mono()
-            # woken late, the supervisor was not running: its subscribers may not have handed
-            # it what arrived meanwhile, so this pass judges no silence
-            on_time = now - planned < _STALE_NS
+            # woken late, the supervisor was not running: its subscribers may not yet have
+            # handed it what arrived meanwhile, so it judges no silence until it has run on time
+            # for a while
+            if now - planned >= _STALE_NS:
+                stalled = now
+            on_time = now - stalled > _SETTLE_NS
             reason = self._close_ready(run, now if on_time else None, force=False)
             if run.next >= n:
                 break

@@ -100,7 +100,7 @@ def test_a_clean_run_is_recorded_and_replays_exactly(tmp_path: Path) -> None:
     ]
     assert lat.size == sum(v is not None for v in step_lat) > 0
     assert np.all(lat > 0)
-    assert sum(s.deadline_miss for s in steps) == o.misses - o.skipped_slots
+    assert sum(s.deadline_miss for s in steps) == o.misses  # skipped slots counted apart
     r = LogReader(path)
     assert json.loads(r.attachment(ATTACH_CONFIG)) == cfg.model_dump(mode="json")
     manifest = json.loads(r.attachment(ATTACH_MANIFEST))
