@@ -246,6 +246,8 @@ class NodeRunner:
         self._supervisor_beat_ns = 0
         self._latest: tuple[int, Message, int] | None = None
         """A clocked node's newest input: (step, message, arrival ns)."""
+        self.late_inputs = 0
+        """Clocked: inputs that came after their step had been taken without them (misses)."""
         self._hung = False
         self._sub: Any = None
         self._done = threading.Event()
@@ -327,11 +329,14 @@ class NodeRunner:
             return  # before the start or in a safe stop: no step takes an input
         t = time.monotonic_ns()
         k = self.expected
-        res = self.in_decoder.decode(sample.payload.to_bytes(), k - 1, k)
+        res = self.in_decoder.decode(sample.payload.to_bytes(), None, k)
         if isinstance(res, Rejection):
             self._rejected(res, str(sample.key_expr))
             return
         self._last_input_ns = t
+        if res.header.step < k - 1:  # a force after its deadline: that step was held (a miss,
+            self.late_inputs += 1  # in the supervisor's record), not a rejected input
+            return
         latest = self._latest
         if latest is None or res.header.step > latest[0]:
             self._latest = (res.header.step, res.msg, t)
@@ -553,6 +558,11 @@ class NodeRunner:
             pass
         finally:
             self._done.set()
+            if node.CLOCKED:
+                self.log.info(
+                    "%d steps; %d forces came after their deadline (held), %d inputs rejected",
+                    self.steps, self.late_inputs, self.stats.rejected(),
+                )  # fmt: skip
             node.on_deactivate()
             if self.state is not LifecycleState.FAULT:
                 self.state = LifecycleState.STOPPED
