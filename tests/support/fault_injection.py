@@ -36,6 +36,7 @@ import json
 import math
 import os
 import random
+import re
 import signal
 import subprocess
 import sys
@@ -885,6 +886,10 @@ def _rig_safe(watch: RunWatch) -> bool:
     return rig.current_cmd == 0.0 and bool(rig.flags & RigFlags.SAFE_STOP)
 
 
+_LATE_FORCES = re.compile(r"(\d+) forces came after their deadline")
+"""The clocked node's closing log line: forces of a past step, held rather than rejected."""
+
+
 def _check_flood(
     res: CaseResult,
     summary: dict[str, Any] | None,
@@ -913,9 +918,14 @@ def _check_flood(
         if node == "supervisor":
             continue
         got = last[node].rejected if node in last else 0
-        res.rejected[node] = {"rejected": got, "sent": n}
-        res.check(got >= 0.95 * n, f"{node} counted {got} rejections of {n} sent")
         log = (work / "run.logs" / f"{node}.log").read_text(errors="replace")
+        # the clock counts a well-formed force of a past step as late (held), not rejected
+        late = _LATE_FORCES.search(log)
+        held = int(late.group(1)) if late else 0
+        res.rejected[node] = {"rejected": got, "late": held, "sent": n}
+        res.check(
+            got + held >= 0.95 * n, f"{node} counted {got} rejections (+{held} late) of {n} sent"
+        )
         res.check("rejected input" in log, f"{node}.log does not log the rejections")
     sup_keys = tuple(_TARGETS["supervisor"])
     sup_sent = sum(n for k, n in sent.items() if k.endswith(sup_keys))

@@ -76,8 +76,8 @@ def test_flooding_every_process_leaves_the_run_untouched(tmp_path: Path) -> None
     assert res.exit_code == 0 and res.reason == "COMPLETED"
     assert res.rate_hz > 500
     for node in ("numerical", "controller", "rig", "supervisor"):
-        got = res.rejected[node]
-        assert got["rejected"] >= 0.95 * got["sent"] > 0, (node, got)
+        got = res.rejected[node]  # the clock's past-step forces are counted late, not rejected
+        assert got["rejected"] + got.get("late", 0) >= 0.95 * got["sent"] > 0, (node, got)
 
 
 def test_a_killed_rig_is_detected_and_the_actuator_stopped(tmp_path: Path) -> None:
