@@ -33,6 +33,7 @@ if TYPE_CHECKING:
 __all__ = [
     "LOG_BYTES_PER_STEP",
     "LOG_MARGIN_BYTES",
+    "LOG_RESERVE_BYTES",
     "Preflight",
     "expected_log_bytes",
     "preflight",
@@ -45,7 +46,11 @@ LOG_BYTES_PER_STEP = 300
 step records in zstd chunks, with events and statuses); about twice that leaves room for runs
 whose every step has all its signals."""
 LOG_MARGIN_BYTES = 1 << 20
-"""Bytes needed beside the steps (1 MiB): the node logs, config.json, the MCAP summary."""
+"""Bytes needed beside the steps (1 MiB): the node logs, config.json, the MCAP summary, and
+the recorder's reserve."""
+LOG_RESERVE_BYTES = 256 << 10
+"""Space held beside the log during a run (256 KiB), freed if the disk fills so that the logs
+can still say so (``daemon.log.recorder``)."""
 
 
 def expected_log_bytes(cfg: RthsConfig) -> int:
@@ -172,9 +177,17 @@ def _check_rig(cfg: RthsConfig) -> None:
 
 
 def _check_model(cfg: RthsConfig) -> list[FieldError]:
-    from daemon.store.model import default_model_path, load_model, trained_physics_fields
+    from daemon.store.model import (
+        bundled_models_text,
+        load_model,
+        resolve_model_path,
+        trained_physics_fields,
+    )
 
-    path = cfg.numerical.model or default_model_path()
+    try:
+        path = resolve_model_path(cfg.numerical.model, cfg.step_dt)
+    except InputError as exc:
+        return [FieldError("numerical.model", str(cfg.numerical.model), str(exc))]
     if not Path(path).is_dir():
         return [FieldError("numerical.model", str(path), "no such model folder")]
     try:
@@ -186,7 +199,9 @@ def _check_model(cfg: RthsConfig) -> list[FieldError]:
             FieldError(
                 "numerical.model",
                 str(path),
-                f"trained at dt = {art.dt} s, the loop steps at {cfg.step_dt} s",
+                f"the model was trained at dt = {art.dt:g} s, the loop steps at dt = "
+                f"{cfg.step_dt:g} s (simulation.output_rate_hz = "
+                f"{cfg.simulation.output_rate_hz:g}); the bundled models: {bundled_models_text()}",
             )
         ]
     return [

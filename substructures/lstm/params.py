@@ -64,7 +64,7 @@ class LstmParams(Params):
         "tbptt", description="truncated BPTT with carried state, or random warm-up windows"
     )
     chunk_length: Annotated[int, Field(ge=2, le=1_000_000)] = Field(
-        250, description="steps per TBPTT chunk / per loss window (steps, 2 ms each)"
+        250, description="steps per TBPTT chunk / per loss window (steps of the dataset's dt)"
     )
     warmup_steps: Annotated[int, Field(ge=0, le=1_000_000)] = Field(
         500, description="windows mode: steps run from zero state before the loss counts (steps)"
