@@ -185,9 +185,13 @@ _SPIN = (
     "import os, sys\n"
     "os.sched_setaffinity(0, {int(sys.argv[1])})\n"
     "os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))\n"
-    "while True:\n"
-    "    pass\n"
+    "parent = int(sys.argv[2])\n"
+    "while os.getppid() == parent:\n"
+    "    for _ in range(100_000):\n"
+    "        pass\n"
 )
+"""A keep-awake spinner: busy at SCHED_IDLE on one core until its parent is gone (a run killed
+by SIGKILL cannot terminate it; it then stops within a few ms by itself)."""
 
 
 def run_cores(cfg: RtConfig) -> list[int]:
@@ -214,7 +218,7 @@ def keep_awake(cfg: RtConfig) -> Iterator[RtSetting | None]:
     cores = run_cores(cfg)
     procs = [
         subprocess.Popen(
-            [sys.executable, "-c", _SPIN, str(c)],
+            [sys.executable, "-c", _SPIN, str(c), str(os.getpid())],
             stdin=subprocess.DEVNULL,
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,

@@ -46,3 +46,46 @@ def test_rt_settings_are_reported_undone_and_not_inherited() -> None:
     assert len(out["affinity_after"]) >= len(out["affinity_in_loop"])
     if not by["mlockall"]["applied"]:
         assert "CAP_IPC_LOCK" in by["mlockall"]["detail"]
+
+
+KEEP_AWAKE = textwrap.dedent(
+    """
+    import os, time
+    from daemon.loop.rt import keep_awake
+    from daemon.loop.settings import RtConfig
+
+    with keep_awake(RtConfig(keep_awake=True, affinity={"rig": [0]})) as setting:
+        pid = os.getpid()
+        print(setting.applied, open(f"/proc/{pid}/task/{pid}/children").read(), flush=True)
+        time.sleep(60)
+    """
+)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(") ")[-1][0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def test_keep_awake_spinners_stop_when_the_run_is_killed() -> None:
+    import os
+    import signal
+    import time
+
+    if not hasattr(os, "SCHED_IDLE"):
+        return
+    p = subprocess.Popen([sys.executable, "-c", KEEP_AWAKE], stdout=subprocess.PIPE, text=True)
+    assert p.stdout is not None
+    applied, *pids = p.stdout.readline().split()
+    assert applied == "True" and len(pids) == 1
+    spinner = int(pids[0])
+    assert _alive(spinner)
+    p.send_signal(signal.SIGKILL)  # no finally runs: the spinner must notice by itself
+    p.wait()
+    deadline = time.monotonic() + 5.0
+    while _alive(spinner) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert not _alive(spinner), "the spinner outlived its killed parent"
