@@ -826,8 +826,12 @@ def _check_outcome(
         _check_recover(res, record, work, steps)
         _check_node_logs(res, work, case)
         return
-    # a node was killed or hangs: the supervisor detects it, stops the rig, names it
+    # a node was killed or hangs: the supervisor detects it, stops the rig, names it. A killed
+    # process's token goes when its sockets close, which the kernel does only after it has
+    # torn down the process's memory: with rt.mlockall that can take longer than hang_steps,
+    # and the killed node is then first seen silent (NODE_HUNG) - detected all the same
     expect = "NODE_VANISHED" if case.fault == "sigkill" else "NODE_HUNG"
+    accept = (expect, "NODE_HUNG")
     if summary is None:
         return
     if res.reason == "NODE_HUNG" and res.fault_node != case.node and res.steps_ticked:
@@ -837,10 +841,10 @@ def _check_outcome(
                       f"step {since}, the fault came at {res.inject_step}")  # fmt: skip
             return
     res.check(res.exit_code == 5, f"exit {res.exit_code}, expected 5 (fault)")
-    res.check(res.reason == expect, f"reason {res.reason}, expected {expect}")
+    res.check(res.reason in accept, f"reason {res.reason}, expected {expect}")
     res.check(res.fault_node == case.node, f"fault node {res.fault_node}, expected {case.node}")
     res.check(case.node in res.message, f"the message does not name {case.node}: {res.message}")
-    verdict = [e for e in faults if e.reason == expect]
+    verdict = [e for e in faults if e.reason in accept]
     if verdict and t_inject:
         res.detected_by = "supervisor"
         res.detection_ms = (verdict[0].mono_ns - t_inject) / 1e6
@@ -944,11 +948,10 @@ def _check_untouched(res: CaseResult, cfg: Any, steps: list[Any]) -> None:
     import numpy as np
 
     from daemon.loop.chain import recorded_decisions, run_chain
-    from daemon.loop.steps import PhysicsBackend
 
     n = len(steps)
     applied, observed = recorded_decisions(steps)
-    chain = run_chain(cfg, n, f_applied=applied, observed=observed, numerical=PhysicsBackend(cfg))
+    chain = run_chain(cfg, n, f_applied=applied, observed=observed)  # the run's own backends
     have = [s for s in steps if s.u_ss is not None]
     rec = np.array([[s.u_ss, s.a_body, s.v_body, s.v_bogie] for s in have])
     same = bool(np.array_equal(rec, chain.outputs[[s.step for s in have]]))
