@@ -994,5 +994,7 @@ def _check_node_logs(res: CaseResult, work: Path, case: FaultCase) -> None:
     for node in ("controller", "rig"):
         path = work / "run.logs" / f"{node}.log"
         text = path.read_text(errors="replace") if path.exists() else ""
-        res.check(want in text, f"{node}.log does not name the fault {want}")
+        # a killed supervisor may be seen silent before its token goes (see _check_case)
+        named = want in text or (case.fault == "sigkill" and "NODE_HUNG" in text)
+        res.check(named, f"{node}.log does not name the fault {want}")
         res.check("safe stop complete" in text, f"{node}.log has no completed safe stop")
