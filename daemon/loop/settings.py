@@ -82,11 +82,12 @@ class LoopConfig(Params):
         "degraded, exit 7 (-)",
     )
     hang_steps: Annotated[int, Field(ge=2, le=1_000_000)] | None = Field(
-        None,
+        22,
         description=(
             "a process silent this many steps while its token stays (a hang) is a fault, "
             "NODE_HUNG: the supervisor names the first node of the chain whose output stopped, "
-            "a node stops the rig when its input stops (-); None: abort_consecutive"
+            "a node stops the rig when its input stops (-); None: abort_consecutive. 22 steps "
+            "(44 ms at 500 Hz) catch a hang within 50 ms of its start"
         ),
     )
     ratio_window_s: Positive = Field(

@@ -22,7 +22,7 @@ def test_multihost_example_is_tls_with_access_control_through_a_router() -> None
     assert z.access_control.enabled and "router" in z.access_control.common_names
     assert non_loopback(z.listen) == [] and z.node_listen == []  # client mode: nothing listens
     assert not z.multicast_scouting
-    assert cfg.loop.hang_limit <= 25 and cfg.loop.abort_consecutive <= 25  # ≤ 50 ms at 500 Hz
+    assert cfg.loop.hang_limit <= 22 and cfg.loop.abort_consecutive <= 25  # ≤ 50 ms at 500 Hz
     assert "rig" not in cfg.loop.spawn
 
 
@@ -35,7 +35,7 @@ def test_the_1_khz_bench_is_bench_toml_at_1_ms_with_its_step_counts_doubled() ->
     )
     assert resolve_model_path(fast.numerical.model, fast.step_dt) == bundled_model_path("1khz")
     # counted in steps: the same time at twice the rate (50 ms without a fresh force)
-    assert fast.loop.abort_consecutive == fast.loop.hang_limit == 50
+    assert fast.loop.abort_consecutive == 50 and fast.loop.hang_limit == 44
     assert fast.loop.abort_consecutive * fast.step_dt == base.loop.abort_consecutive * base.step_dt
     assert fast.loop.hang_limit * fast.step_dt == base.loop.hang_limit * base.step_dt
     assert fast.rig.interlock.watchdog_steps * fast.step_dt == pytest.approx(
@@ -69,7 +69,7 @@ def test_rig_examples_aim_at_the_emulators_defaults_with_lab_limits() -> None:
         assert own.reply_timeout_ms < cfg.deadline * 1e3  # a reply within the step
         lim = rig.interlock
         assert lim.watchdog_steps * cfg.step_dt <= 0.05  # a dead rig stops the test in 50 ms
-        assert cfg.loop.abort_consecutive <= 25 and cfg.loop.hang_limit <= 25
+        assert cfg.loop.abort_consecutive <= 25 and cfg.loop.hang_limit <= 22
         assert cfg.loop.duration_s >= 16.0  # the whole crossing
         if backend == "openfresco":
             assert own.transport == "tcp" and not own.check_time
