@@ -131,14 +131,22 @@ def _first_float(msg: Message) -> str:
     raise ValueError(f"{type(msg).__name__} has no float field")
 
 
+PAST_STEPS = 200
+"""How far behind the receiver a ``past_step`` payload is: beyond the supervisor's longest wait
+for a step's outputs (250 ms = 125 steps at 500 Hz), so the step is closed even when a loaded
+machine has the rig several steps behind the clock (a payload of a step still open would be a
+well-formed output of this run, indistinguishable from the real one without access control)."""
+
+
 def malformed_payload(
     kind: str, cls: type[Message], run_id: str, step: int, rng: random.Random
 ) -> bytes:
     """One malformed payload of ``kind`` for a key that carries ``cls`` messages.
 
-    ``step`` is the step the receiver expects next (or a little before); ``past_step`` goes 5
-    below it and ``future_step`` 10**6 above, and every other kind uses it as is. No payload
-    is a valid message for the receiver: each fails one check of :func:`messages.wire.decode`.
+    ``step`` is the step the receiver expects next (or a little before); ``past_step`` goes
+    :data:`PAST_STEPS` below it and ``future_step`` 10**6 above, and every other kind uses it
+    as is. No payload is a valid message for the receiver: each fails one check of
+    :func:`messages.wire.decode`.
     """
     good = _sample(cls)
     enc = Encoder(run_id)
@@ -160,7 +168,7 @@ def malformed_payload(
         value = {"nan": math.nan, "pos_inf": math.inf, "neg_inf": -math.inf}[kind]
         return enc.encode(replace(good, **{_first_float(good): value}), step)  # type: ignore[type-var]
     if kind == "past_step":
-        return enc.encode(good, max(0, step - 5))
+        return enc.encode(good, max(0, step - PAST_STEPS))
     if kind == "future_step":
         return enc.encode(good, step + 10**6)
     raise ValueError(f"unknown malformed kind {kind!r}; kinds are {MALFORMED_KINDS}")

@@ -53,7 +53,9 @@ def test_two_benches_on_one_network_do_not_cross(
         runs = {"a": "bench-a-0001", "b": "bench-b-0001"}
         cfgs = {}
         for name, rid in runs.items():
-            data = fault_config(2.0, 100_000, zenoh={"routers": [router_ep]})
+            # 3 s: the 1 s flood (from step 200) ends well before the run, so a loaded machine
+            # still takes every forced message while the clock runs
+            data = fault_config(3.0, 100_000, zenoh={"routers": [router_ep]})
             cfg = config_from_mapping(data)
             cfgs[name] = cfg
             path = tmp_path / f"{name}.json"
@@ -125,7 +127,7 @@ def test_two_benches_on_one_network_do_not_cross(
     for name, (out, err) in outs.items():
         s = json.loads(out)
         assert procs[name].returncode == 0 and s["clean"], (name, s["message"], err[-800:])
-        assert s["steps"]["ticked"] == s["steps"]["planned"] == 1000
+        assert s["steps"]["ticked"] == s["steps"]["planned"] == 1500
     assert rate > 500
     # the wide observer saw both runs, each under its own tag only, and nothing foreign on A
     assert seen["a"] == {run_tag(runs["a"])} and seen["b"] == {run_tag(runs["b"])}
@@ -143,4 +145,4 @@ def test_two_benches_on_one_network_do_not_cross(
     assert f"rejected input: {RejectReason.WRONG_RUN.name}" in log_a
     # and neither run was touched: each equals its offline replay
     for name in runs:
-        assert replays_exactly(cfgs[name], tmp_path / f"{name}.mcap") == 1000
+        assert replays_exactly(cfgs[name], tmp_path / f"{name}.mcap") == 1500

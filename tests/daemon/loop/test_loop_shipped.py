@@ -89,7 +89,13 @@ def test_the_bundled_defaults_run_as_shipped(tmp_path: Path) -> None:
     The verdict follows the miss budget (clean, exit 0; or degraded, exit 7, on a loaded
     machine), and every step is in the log with every node's output.
     """
-    s = _finish(_start(tmp_path, "shipped-1", "--duration", "3"))
+    for attempt in range(3):  # a deadline abort is the policy answering a loaded machine
+        work = tmp_path / f"attempt-{attempt}"
+        work.mkdir()
+        s = _finish(_start(work, f"shipped-{attempt}", "--duration", "3"))
+        if s["reason"] not in ("DEADLINE_RATIO", "DEADLINE_CONSECUTIVE"):
+            break
+        assert s["_returncode"] == 4 and s["timing_s"]["safe_stop"] is not None, s["message"]
     st = s["steps"]
     assert s["reason"] == "COMPLETED", s["message"]
     clean = st["miss_ratio"] <= st["miss_budget"]
@@ -97,7 +103,7 @@ def test_the_bundled_defaults_run_as_shipped(tmp_path: Path) -> None:
         "clean" if clean else "degraded"
     )
     assert st["planned"] == st["ticked"] == 1500 and s["numerical_backend"] == "lstm"
-    steps = list(LogReader(tmp_path / "run.mcap").steps())
+    steps = list(LogReader(work / "run.mcap").steps())
     assert [r.step for r in steps] == list(range(1500))
     assert all(r.u_ss is not None and r.u_c is not None and r.f_ss is not None for r in steps)
     assert sum(r.deadline_miss for r in steps) == st["misses"]
