@@ -39,6 +39,7 @@ from typing import Any
 from daemon.errors import InputError
 from daemon.log.columns import LOG_TIME, FieldInfo, topic_fields
 from daemon.log.reader import LogReader, UnknownTopicError
+from daemon.store.paths import check_new_file
 from messages.records import RECORD_CLASSES, STEP_TOPIC
 
 __all__ = [
@@ -158,12 +159,7 @@ def export_log(
         raise UnknownTopicError(unknown, reader.topics)
     columns, info = export_columns(chosen)
     target = Path(out)
-    if not target.parent.is_dir():
-        raise InputError(f"cannot write {target}: folder {target.parent} does not exist")
-    if target.is_dir():
-        raise InputError(f"cannot write {target}: it is a folder")
-    if target.exists() and not overwrite:
-        raise InputError(f"{target} exists; choose another name or use --force")
+    check_new_file(target, overwrite)
     if row_group < 1:
         raise InputError(f"row group must hold at least 1 row, got {row_group}")
     pa_pq = _import_pyarrow() if fmt == "parquet" else None

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from daemon.errors import InputError
 
-__all__ = ["check_output", "unwritable"]
+__all__ = ["check_new_file", "check_output", "unwritable"]
 
 
 def unwritable(path: Path, *, folder: bool) -> str | None:
@@ -61,3 +61,14 @@ def check_output(path: Path, option: str, *, folder: bool = False) -> None:
     problem = unwritable(path, folder=folder)
     if problem is not None:
         raise InputError(f"{option} {path}: {problem}")
+
+
+def check_new_file(target: Path, overwrite: bool) -> None:
+    """Raise an :class:`InputError` unless ``target`` is a file an export may create now: its
+    folder exists, it is not a folder, and it does not exist unless ``overwrite``."""
+    if not target.parent.is_dir():
+        raise InputError(f"cannot write {target}: folder {target.parent} does not exist")
+    if target.is_dir():
+        raise InputError(f"cannot write {target}: it is a folder")
+    if target.exists() and not overwrite:
+        raise InputError(f"{target} exists; choose another name or use --force")

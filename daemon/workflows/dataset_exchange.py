@@ -63,6 +63,7 @@ import numpy as np
 from daemon.config.root import RthsConfig, config_from_mapping
 from daemon.errors import InputError
 from daemon.store.dataset import SPLITS, read_dataset, write_dataset
+from daemon.store.paths import check_new_file
 from daemon.workflows.dataset_build import condition_ranges, source_version, summarise
 from substructures.dataset import split_conditions
 from substructures.features import FEATURE_UNITS, INPUT_FEATURES, OUTPUT_FEATURES
@@ -940,12 +941,7 @@ def export_dataset(
     ds = read_dataset(folder)
     target = Path(out)
     f = export_format(fmt, target)
-    if not target.parent.is_dir():
-        raise InputError(f"cannot write {target}: folder {target.parent} does not exist")
-    if target.is_dir():
-        raise InputError(f"cannot write {target}: it is a folder")
-    if target.exists() and not overwrite:
-        raise InputError(f"{target} exists; choose another name or use --force")
+    check_new_file(target, overwrite)
     conds = ds.manifest["conditions"]
     split_of = {int(i): s for s, idx in ds.split.items() for i in idx}
     meta: dict[str, list[Any]] = {"split": [split_of.get(i, "") for i in range(ds.n_conditions)]}
