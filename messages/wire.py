@@ -127,6 +127,8 @@ class RejectReason(IntEnum):
     """An unexpected error inside the decoder (a bug); the input was dropped."""
     BAD_TEXT = 13
     """A text field is not valid UTF-8."""
+    UNKNOWN_SENDER = 14
+    """A datagram on the loop's udp link from a port that is no process of the run."""
 
 
 @dataclass(frozen=True, slots=True)

@@ -25,6 +25,7 @@ from daemon.errors import ConfigError, InputError
 
 if TYPE_CHECKING:
     from daemon.loop.preflight import Preflight
+    from daemon.transport.link import Link
 
 __all__ = ["RunPlan", "plan_run", "register"]
 
@@ -214,6 +215,23 @@ def node(
             show_default=False,
         ),
     ] = None,
+    link_fd: Annotated[
+        int | None,
+        typer.Option(
+            "--link-fd",
+            help="Set by rths run: the inherited socket of this node's end of the udp link "
+            "(loop.link).",
+            hidden=True,
+        ),
+    ] = None,
+    link_ports: Annotated[
+        str | None,
+        typer.Option(
+            "--link-ports",
+            help="Set by rths run: NAME=PORT of every process on the udp link.",
+            hidden=True,
+        ),
+    ] = None,
 ) -> int:
     """Start one node of a run whose supervisor runs elsewhere; it serves one run.
 
@@ -250,7 +268,25 @@ def node(
     lg = logging.getLogger("rths")
     lg.setLevel(logging.INFO)
     lg.addHandler(handler)
-    return run_node(node_class(name)(cfg), cfg, run_id, eps)
+    link = _node_link(cfg, name, link_fd, link_ports)
+    return run_node(node_class(name)(cfg), cfg, run_id, eps, link)
+
+
+def _node_link(cfg: RthsConfig, name: str, fd: int | None, ports: str | None) -> Link | None:
+    """The node's end of the udp link that ``rths run`` handed over, or None (Zenoh)."""
+    from daemon.transport.link import Link, LinkPorts
+
+    if cfg.loop_link != "udp":
+        if fd is not None or ports is not None:
+            raise InputError("--link-fd/--link-ports: this configuration's loop.link is zenoh")
+        return None
+    if fd is None or ports is None:
+        raise InputError(
+            "this configuration's loop messages go over the udp link (loop.link), which "
+            "rths run sets up for the nodes it spawns; for a node started by hand, leave it "
+            "out of loop.spawn (loop.link 'auto' then uses Zenoh) or set loop.link = 'zenoh'"
+        )
+    return Link.from_fd(fd, name, LinkPorts.parse(ports))
 
 
 _RUN_HELP = (

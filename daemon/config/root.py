@@ -28,6 +28,7 @@ from daemon.loop.settings import (
 )
 from daemon.rig.settings import RigConfig
 from daemon.transport.settings import ZenohConfig
+from messages.keys import LOOP_NODES
 from substructures.lstm.params import LstmParams
 from substructures.params import (
     BridgeParams,
@@ -89,6 +90,15 @@ class RthsConfig(Params):
         d = self.loop.deadline_s
         return self.tick_period if d is None else d
 
+    @property
+    def loop_link(self) -> str:
+        """How the loop's messages travel this run: ``"udp"`` or ``"zenoh"`` (``loop.link``)."""
+        if self.loop.link != "auto":
+            return self.loop.link
+        local = set(self.loop.spawn) == set(LOOP_NODES)
+        secured = self.zenoh.tls.enabled or self.zenoh.access_control.enabled
+        return "udp" if local and not secured else "zenoh"
+
     @model_validator(mode="before")
     @classmethod
     def _older_names(cls, data: Any) -> Any:
@@ -143,6 +153,15 @@ class RthsConfig(Params):
                 "loop.deadline_s",
                 d,
                 f"deadline longer than the step period {self.tick_period * 1e3:g} ms",
+            )
+        missing = [n for n in LOOP_NODES if n not in self.loop.spawn]
+        if self.loop.link == "udp" and missing:
+            raise _cross_field(
+                "loop.link",
+                "udp",
+                "the udp link joins local processes only: every loop node must be in "
+                f"loop.spawn (missing: {', '.join(missing)}); 'zenoh' for nodes on other "
+                "machines",
             )
         return self
 

@@ -15,6 +15,7 @@ import json
 import logging
 import os
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -29,9 +30,10 @@ from daemon.errors import ExitCode, InputError
 from daemon.loop.preflight import LOG_RESERVE_BYTES, preflight, record_path_for
 from daemon.loop.rt import keep_awake
 from daemon.loop.supervisor import RunOutcome, StopFlags, Supervisor, verdict
+from daemon.transport.link import Link, LinkPorts, bind_link_sockets
 from daemon.transport.session import resolve_listen
 from messages.codes import Reason
-from messages.keys import SUPERVISOR, new_run_id, validate_run_id
+from messages.keys import NODES, SUPERVISOR, new_run_id, validate_run_id
 
 if TYPE_CHECKING:
     from daemon.config.root import RthsConfig
@@ -123,15 +125,26 @@ class RunResult:
 
 
 def _spawn(
-    names: list[str], cfg_path: Path, run_id: str, connect: list[str], logs_dir: Path
+    names: list[str],
+    cfg_path: Path,
+    run_id: str,
+    connect: list[str],
+    logs_dir: Path,
+    link: dict[str, socket.socket] | None = None,
 ) -> dict[str, Child]:
+    """Start the nodes; with ``link``, each inherits its own socket (and is told the ports)."""
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     out: dict[str, Child] = {}
+    ports = LinkPorts({n: s.getsockname()[1] for n, s in link.items()}) if link else None
     for name in names:
         cmd = [sys.executable, "-m", "daemon.cli", "node", name, "--config", str(cfg_path)]
         cmd += ["--run-id", run_id]
         for ep in connect:
             cmd += ["--connect", ep]
+        fds: tuple[int, ...] = ()
+        if link is not None and ports is not None:
+            fds = (link[name].fileno(),)
+            cmd += ["--link-fd", str(fds[0]), "--link-ports", ports.encode()]
         path = logs_dir / f"{name}.log"
         f = path.open("wb")
         proc = subprocess.Popen(
@@ -141,6 +154,7 @@ def _spawn(
             stderr=subprocess.STDOUT,
             env=env,
             start_new_session=True,
+            pass_fds=fds,
         )
         out[name] = Child(name, proc, path, f)
     return out
@@ -235,11 +249,24 @@ def run_loop(
     outcome = RunOutcome(rid)
     codes: dict[str, int | None] = {}
     stats = None
+    socks = bind_link_sockets(NODES) if cfg.loop_link == "udp" else None
+    sup_link = None
+    if socks is not None:
+        ports = LinkPorts({n: s.getsockname()[1] for n, s in socks.items()})
+        sup_link = Link(socks[SUPERVISOR], SUPERVISOR, ports)
     with _supervisor_log(logs_dir), keep_awake(cfg.rt) as awake:
         try:
             with capture_signals(flags):
-                children = _spawn(list(cfg.loop.spawn), cfg_path, rid, connect, logs_dir)
-                sup = Supervisor(cfg, rid, listen, recorder, progress, _watch(children))
+                spawn = list(cfg.loop.spawn)
+                try:
+                    children = _spawn(spawn, cfg_path, rid, connect, logs_dir, socks)
+                finally:
+                    for name, s in (socks or {}).items():
+                        if name != SUPERVISOR:
+                            s.close()  # the node's own now
+                sup = Supervisor(
+                    cfg, rid, listen, recorder, progress, _watch(children), link=sup_link
+                )
                 try:
                     outcome = sup.run(flags)
                 finally:
@@ -248,6 +275,8 @@ def run_loop(
                 outcome.rt.setdefault(SUPERVISOR, []).append(awake.as_dict())
         finally:
             _kill_left(children)  # an exception before the reap: nothing left running
+            if sup_link is not None:
+                sup_link.close()
             if recorder is not None:
                 stats = recorder.finish(_result_meta(outcome, codes))
             if viewer is not None and viewer.stop() not in (0, None):
@@ -306,7 +335,13 @@ def _start_recorder(
         return None
     recorder = Recorder(record_path, run_id=run_id, reserve_bytes=LOG_RESERVE_BYTES)
     recorder.start(
-        metadata={"rths.loop": {"listen": listen, "spawn": list(cfg.loop.spawn)}},
+        metadata={
+            "rths.loop": {
+                "listen": listen,
+                "spawn": list(cfg.loop.spawn),
+                "link": cfg.loop_link,
+            }
+        },
         attachments=[Attachment(ATTACH_CONFIG, cfg_json.encode())],
     )
     return recorder

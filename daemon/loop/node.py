@@ -26,11 +26,18 @@ Two kinds of node:
   (RigOutput(k−1), the force of step k) arrives on a callback that keeps the latest, with its
   arrival time, and slot k takes it if it came by its deadline (:class:`ClockInput`).
 
+The loop's messages travel as ``loop.link`` says (:attr:`RthsConfig.loop_link
+<daemon.config.root.RthsConfig.loop_link>`): Zenoh publications, or datagrams straight to their
+consumers (:mod:`daemon.transport.link`), read by the thread that steps (event-driven) or by
+a reader thread that keeps the latest (clocked). Either way a node takes an input only from
+its upstream node (on the link, from that node's port) and decodes it as that input's type.
+
 Commands reach a node only on the command key, decoded there: anything but a valid Command is
 counted and logged with its key. Commands, the supervisor's disappearance, a watchdog's expiry
 and signals are queued for the main thread; an event-driven node's blocked ``recv()`` is woken
-by a marker put session-locally on its input key, which carries this process's nonce as its
-attachment, so a message published there by anyone else is never taken for one.
+by a marker carrying this process's nonce (over Zenoh put session-locally on its input key as
+the attachment; on the link a datagram of the nonce from a socket of no node), so a message
+sent there by anyone else is never taken for one.
 """
 
 from __future__ import annotations
@@ -53,15 +60,16 @@ from typing import TYPE_CHECKING, Any, ClassVar, NamedTuple
 from daemon.errors import ExitCode
 from daemon.lifecycle import ReturnType
 from daemon.loop.pacing import Pacer
-from daemon.loop.rt import apply_rt, freeze_gc, thaw_gc
+from daemon.loop.rt import apply_rt, freeze_gc, reader_priority, thaw_gc, thread_fifo
 from daemon.transport.session import loop_publisher, open_session, set_runtime_env, zenoh_config
 from messages.codes import CommandAction, LifecycleState, MessageType, Reason, Severity
 from messages.definitions import Command, Event, Message, Status
 from messages.keys import NODE_IDS, SUPERVISOR, Keys
-from messages.wire import Decoded, Decoder, DecodeStats, Encoder, Rejection
+from messages.wire import Decoded, Decoder, DecodeStats, Encoder, Rejection, RejectReason
 
 if TYPE_CHECKING:
     from daemon.config.root import RthsConfig
+    from daemon.transport.link import Link
 
 __all__ = ["ClockInput", "LoopNode", "NodeRunner", "StepFaultError", "run_node"]
 
@@ -204,6 +212,9 @@ class NodeRunner:
         The run's id (key namespace and message run tag).
     connect
         Endpoints to connect to (the supervisor's); default from ``cfg.zenoh``.
+    link
+        The node's end of the udp link when ``cfg.loop_link`` is "udp" (``rths run`` hands it
+        over); None: the loop's messages go over Zenoh.
     """
 
     def __init__(
@@ -212,8 +223,10 @@ class NodeRunner:
         cfg: RthsConfig,
         run_id: str,
         connect: list[str] | None = None,
+        link: Link | None = None,
     ) -> None:
         self.node = node
+        self.link = link
         self.cfg = cfg
         self.run_id = run_id
         self.keys = Keys(run_id)
@@ -251,6 +264,13 @@ class NodeRunner:
         """Clocked: inputs that came after their step had been taken without them (misses)."""
         self._hung = False
         self._sub: Any = None
+        self._send: Callable[[bytes], object] = lambda _data: None
+        """Sends an encoded output to its consumers (Zenoh's put, or the link's)."""
+        self._reader: threading.Thread | None = None
+        """A clocked node's link reader."""
+        self._link_side: dict[str, Callable[[bytes], None]] = {}
+        """On the link: a side input's handler by its producer's name."""
+        self._upstream = self.keys.node_of(node.input_key(self.keys))
         self._done = threading.Event()
         self._status_ns = round(cfg.loop.status_interval_s * 1e9)
         self._next_status = 0
@@ -310,29 +330,68 @@ class NodeRunner:
         self, key: str, cls: type[Message], callback: Callable[[Decoded], None]
     ) -> Callable[[Any], None]:
         """A side subscription's callback: decode (rejections counted, logged), then hand on."""
-        dec = Decoder(self.run_id, (cls,), self.stats).decode
+        on_data = self._side_data(key, cls, callback)
 
         def on_sample(sample: Any) -> None:
-            res = dec(sample.payload.to_bytes())
+            on_data(sample.payload.to_bytes())
+
+        return on_sample
+
+    def _side_data(
+        self, key: str, cls: type[Message], callback: Callable[[Decoded], None]
+    ) -> Callable[[bytes], None]:
+        dec = Decoder(self.run_id, (cls,), self.stats).decode
+
+        def on_data(data: bytes) -> None:
+            res = dec(data)
             if isinstance(res, Rejection):
                 self._rejected(res, key)
             else:
                 callback(res)
 
-        return on_sample
+        return on_data
+
+    def _unknown_sender(self) -> None:
+        """A datagram on the link from no process of the run: counted and logged."""
+        assert self.link is not None
+        host, port = self.link.last_addr
+        rej = Rejection(RejectReason.UNKNOWN_SENDER, f"from {host}:{port}, no process of the run")
+        self.stats.add(rej)
+        self._rejected(rej, f"the udp link (port {self.link.ports.ports[self.node.NAME]})")
 
     def _on_supervisor_status(self, sample: Any) -> None:
         self._supervisor_beat_ns = time.monotonic_ns()
 
     def _on_clocked_input(self, sample: Any) -> None:
         """Zenoh's thread (clocked nodes): keep the newest input with its arrival time."""
+        self._clocked_data(sample.payload.to_bytes(), time.monotonic_ns(), str(sample.key_expr))
+
+    def _clocked_reader(self) -> None:
+        """The link's reader thread (clocked nodes): keep the newest input, drop the rest."""
+        link = self.link
+        assert link is not None
+        recv, mono, nonce, upstream = link.recv, time.monotonic_ns, self._nonce, self._upstream
+        key = self.node.input_key(self.keys)
+        while True:
+            try:
+                data, sender = recv()
+            except OSError:  # the socket is closed: the node is leaving
+                return
+            if sender == upstream:
+                self._clocked_data(data, mono(), key)
+            elif sender is None and data == nonce:
+                return
+            else:
+                self._unknown_sender()
+
+    def _clocked_data(self, data: bytes, t: int, key: str) -> None:
+        """An input of a clocked node, received at ``t`` (ns): keep it if it is the newest."""
         if self.state is not LifecycleState.ACTIVE:
             return  # before the start or in a safe stop: no step takes an input
-        t = time.monotonic_ns()
         k = self.expected
-        res = self.in_decoder.decode(sample.payload.to_bytes(), None, k)
+        res = self.in_decoder.decode(data, None, k)
         if isinstance(res, Rejection):
-            self._rejected(res, str(sample.key_expr))
+            self._rejected(res, key)
             return
         self._last_input_ns = t
         if res.header.step < k - 1:  # a force after its deadline: that step was held (a miss,
@@ -347,10 +406,14 @@ class NodeRunner:
         import zenoh
 
         marker = self.encoder.encode(self._command(CommandAction.SAFE_STOP, Reason.NONE), 0)
+        link = self.link
         while True:
             if self._wake.get() is None:
                 return
             try:
+                if link is not None:
+                    link.wake(self._nonce)
+                    continue
                 session.put(
                     key,
                     marker,
@@ -483,22 +546,37 @@ class NodeRunner:
 
     def _declare(self, session: Any) -> Any:
         """Subscriptions and publishers of the run; the input FIFO (event-driven nodes)."""
-        node, keys = self.node, self.keys
+        node, keys, link = self.node, self.keys, self.link
         in_key = node.input_key(keys)
         sub = None
         if node.CLOCKED:
-            session.declare_subscriber(in_key, self._on_clocked_input)
+            if link is None:
+                session.declare_subscriber(in_key, self._on_clocked_input)
+            else:
+                self._reader = threading.Thread(target=self._clocked_reader, daemon=True)
+                self._reader.start()
             session.declare_subscriber(keys.status(SUPERVISOR), self._on_supervisor_status)
         else:
-            sub = session.declare_subscriber(in_key)
+            if link is None:
+                sub = session.declare_subscriber(in_key)
             threading.Thread(target=self._waker, args=(session, in_key), daemon=True).start()
         for side_key, cls, callback in node.side_inputs(keys):
-            session.declare_subscriber(side_key, self._side_input(side_key, cls, callback))
+            if link is None:
+                session.declare_subscriber(side_key, self._side_input(side_key, cls, callback))
+            else:
+                producer = keys.node_of(side_key)
+                assert producer is not None, side_key
+                self._link_side[producer] = self._side_data(side_key, cls, callback)
         session.declare_subscriber(keys.command, self._on_command)
         session.liveliness().declare_subscriber(
             keys.alive(SUPERVISOR), self._on_alive, history=True
         )
-        self._out_pub = loop_publisher(session, node.output_key(keys), self.cfg.zenoh)
+        if link is None:
+            self._out_pub = loop_publisher(session, node.output_key(keys), self.cfg.zenoh)
+            self._send = self._out_pub.put
+        else:
+            self._out_pub = None
+            self._send = link.send
         self._status_pub = session.declare_publisher(keys.status(node.NAME))
         self._event_pub = session.declare_publisher(keys.event(node.NAME))
         self._cmd_pub = session.declare_publisher(keys.command)  # the watchdog's safe stop
@@ -508,7 +586,11 @@ class NodeRunner:
         """Wait for a downstream subscriber and the supervisor; None, or the exit code."""
         cfg = self.cfg
         deadline = time.monotonic() + cfg.loop.startup_timeout_s
-        while not (self._out_pub.matching_status.matching and self._supervisor_seen.is_set()):
+        # on the link every socket was bound before any node started: nothing to wait for
+        pub = self._out_pub
+        while not (
+            (pub is None or pub.matching_status.matching) and self._supervisor_seen.is_set()
+        ):
             if self._signals:
                 self.log.info("startup: stopped by a signal before the run began")
                 return int(ExitCode.INTERRUPTED)
@@ -528,6 +610,11 @@ class NodeRunner:
             self._wake.put(None)
             return failed
         self.rt_report = [s.as_dict() for s in apply_rt(cfg.rt, node.NAME)]
+        base = cfg.rt.fifo_priority
+        reader = self._reader
+        if base is not None and reader is not None and reader.native_id is not None:
+            prio = reader_priority(base)
+            self.rt_report.append(thread_fifo(reader.native_id, prio, "force_reader").as_dict())
         for s in self.rt_report:
             done = "applied" if s["applied"] else "NOT applied"
             self.log.info("rt %s %s: %s (%s)", s["name"], s["requested"], done, s["detail"])
@@ -553,6 +640,8 @@ class NodeRunner:
         try:
             if node.CLOCKED:
                 self._clocked_loop()
+            elif self.link is not None:
+                self._link_loop()
             else:
                 self._loop(sub)
         except _ExitLoopError:
@@ -571,7 +660,18 @@ class NodeRunner:
                 self._publish_status()
             token.undeclare()
             self._wake.put(None)
+            if self.link is not None:
+                self._close_link(self.link)
         return int(self.exit_code)
+
+    def _close_link(self, link: Link) -> None:
+        """Stop the link's reader, report what the kernel dropped, close the sockets."""
+        with contextlib.suppress(OSError):
+            link.wake(self._nonce)  # a clocked node's reader returns on it
+        dropped = link.dropped()
+        if dropped:
+            self.log.warning("the udp link dropped %d datagrams sent to this node", dropped)
+        link.close()
 
     def _drain_commands(self) -> None:
         """Act on the queued commands (a safe stop raises out of the loop when done)."""
@@ -583,15 +683,12 @@ class NodeRunner:
             self._on_command_msg(cmd)
 
     def _loop(self, sub: Any) -> None:
-        """Event-driven: a step per input, in order of step index."""
-        node = self.node
-        enc = self.encoder.encode
-        pub = self._out_pub.put
-        dec = self.in_decoder.decode
+        """Event-driven over Zenoh: a step per input, in order of step index."""
+        take = self._take
         mono = time.monotonic_ns
         command = int(MessageType.COMMAND)
         nonce = self._nonce
-        in_key = node.input_key(self.keys)
+        in_key = self.node.input_key(self.keys)
         self.state = LifecycleState.ACTIVE
         while True:
             sample = sub.recv()
@@ -604,23 +701,47 @@ class NodeRunner:
                     continue
                 # anything else is decoded as an input: a command is taken from the command
                 # key only, so this one is rejected (UNEXPECTED_TYPE) and counted
-            k = self.expected
-            res = dec(data, k, k)
-            if isinstance(res, Rejection):
-                self._rejected(res, in_key)
-                continue
-            self._last_input_ns = t_in
-            try:
-                rc, out = node.step(k, res.msg, t_in)
-            except StepFaultError as exc:
-                self._fault(exc.reason, str(exc), exc.value)
-                continue
-            except Exception as exc:
-                self._fault(Reason.INTERNAL_ERROR, f"{type(exc).__name__}: {exc}", 0.0, exc)
-                continue
-            if out is not None:
-                pub(enc(out, k))
-            self._after_step(k, rc, t_in)
+            take(data, t_in, in_key)
+
+    def _link_loop(self) -> None:
+        """Event-driven over the link: a step per input from upstream; side inputs read here."""
+        link = self.link
+        assert link is not None
+        take, recv, mono = self._take, link.recv, time.monotonic_ns
+        nonce, upstream, side = self._nonce, self._upstream, self._link_side
+        in_key = self.node.input_key(self.keys)
+        self.state = LifecycleState.ACTIVE
+        while True:
+            data, sender = recv()
+            t_in = mono()
+            if sender == upstream:
+                take(data, t_in, in_key)
+            elif sender is not None and sender in side:
+                side[sender](data)
+            elif sender is None and data == nonce:  # this process's wake-up
+                self._drain_commands()
+            else:
+                self._unknown_sender()
+
+    def _take(self, data: bytes, t_in: int, in_key: str) -> None:
+        """An input received at ``t_in`` (ns): decode it as step k's, step, send the output."""
+        k = self.expected
+        res = self.in_decoder.decode(data, k, k)
+        if isinstance(res, Rejection):
+            self._rejected(res, in_key)
+            return
+        self._last_input_ns = t_in
+        try:
+            rc, out = self.node.step(k, res.msg, t_in)
+        except StepFaultError as exc:
+            self._fault(exc.reason, str(exc), exc.value)
+            return
+        except Exception as exc:
+            self._fault(Reason.INTERNAL_ERROR, f"{type(exc).__name__}: {exc}", 0.0, exc)
+            return
+        if out is not None:
+            self._send(self.encoder.encode(out, k))
+        self._after_step(k, rc, t_in)
 
     def _after_step(self, k: int, rc: ReturnType, t_in: int) -> None:
         self.expected = k + 1
@@ -641,7 +762,7 @@ class NodeRunner:
         """Clocked: wait for START, then step k at slot k with the input of step k−1."""
         node = self.node
         enc = self.encoder.encode
-        pub = self._out_pub.put
+        pub = self._send
         while not self._started.is_set():  # commands until START (or a stop)
             try:
                 cmd = self._commands.get(timeout=0.05)
@@ -726,7 +847,7 @@ class NodeRunner:
             self.state = LifecycleState.SAFE_STOPPING
         self._publish_status()
         enc = self.encoder.encode
-        pub = self._out_pub.put
+        pub = self._send
         mono = time.monotonic_ns
         k_out = self.expected
         next_t = mono()
@@ -746,6 +867,8 @@ class NodeRunner:
             sub = self._sub
             while sub is not None and sub.try_recv() is not None:
                 pass  # the inputs of a stopped loop are dropped
+            if self.link is not None and not node.CLOCKED:
+                self.link.drain()
             while True:
                 try:
                     cmd = self._commands.get_nowait()
@@ -776,6 +899,12 @@ class NodeRunner:
                 self._publish_status()
 
 
-def run_node(node: LoopNode, cfg: RthsConfig, run_id: str, connect: list[str] | None) -> int:
+def run_node(
+    node: LoopNode,
+    cfg: RthsConfig,
+    run_id: str,
+    connect: list[str] | None,
+    link: Link | None = None,
+) -> int:
     """Run ``node`` in this process until the run ends; the exit code."""
-    return NodeRunner(node, cfg, run_id, connect).run()
+    return NodeRunner(node, cfg, run_id, connect, link).run()

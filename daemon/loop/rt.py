@@ -153,6 +153,26 @@ def fifo_priority(base: int, node: str) -> int:
     return max(base - 1, 1)
 
 
+def reader_priority(base: int) -> int:
+    """The SCHED_FIFO priority of the clock's force reader: above every stage of the chain.
+
+    The force RigOutput(k) ends a step's critical path; on a shared core the reader preempts
+    what the rig and the controller still do after sending (their sends to the supervisor).
+    """
+    return min(base + len(_STAGE), 99)
+
+
+def thread_fifo(tid: int, priority: int, what: str) -> RtSetting:
+    """SCHED_FIFO ``priority`` for one thread ``tid`` of this process (after :func:`apply_rt`)."""
+    req = f"SCHED_FIFO {priority}"
+    policy = os.SCHED_FIFO | getattr(os, "SCHED_RESET_ON_FORK", 0)
+    try:
+        os.sched_setscheduler(tid, policy, os.sched_param(priority))
+    except OSError as exc:
+        return RtSetting(what, req, False, f"{exc.strerror or exc}")
+    return RtSetting(what, req, True, f"thread {tid}")
+
+
 def apply_rt(cfg: RtConfig, node: str) -> list[RtSetting]:
     """Apply the start-up RT settings of ``cfg`` to this process (node ``node``).
 

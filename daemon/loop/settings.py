@@ -116,6 +116,16 @@ class LoopConfig(Params):
     status_interval_s: Positive = Field(
         0.25, le=60.0, description="period of each node's status message (s)"
     )
+    link: Literal["auto", "udp", "zenoh"] = Field(
+        "auto",
+        description=(
+            "how the loop's messages (each node's output) travel: 'udp', loopback datagrams "
+            "straight to their consumers (every loop node spawned here); 'zenoh', Zenoh "
+            "publications (nodes on other machines, TLS); 'auto': udp when every loop node "
+            "is spawned here and zenoh.tls and zenoh.access_control are off, else zenoh. "
+            "Commands, liveliness, status and events are always Zenoh's"
+        ),
+    )
 
     @field_validator("spawn")
     @classmethod

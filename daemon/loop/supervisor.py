@@ -21,15 +21,19 @@ and every node's output reaches the supervisor on the side. The supervisor
 5. at the end of the run, an abort or a fault, commands a safe stop (actuator to neutral, current
    to zero), waits for the nodes to report it done, then commands a shutdown.
 
-The messages arrive on Zenoh subscriber threads (callbacks that only decode and store with
-their arrival time); the main thread wakes every millisecond to close steps and check.
+The messages arrive on Zenoh subscriber threads, and the loop's outputs on the udp link's
+reader thread when ``loop.link`` gives one (:mod:`daemon.transport.link`): handlers that only
+decode and store with their arrival time; the main thread wakes every millisecond to close
+steps and check.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import math
+import secrets
 import threading
 import time
 from collections.abc import Callable
@@ -68,6 +72,7 @@ from messages.wire import Decoded, Decoder, DecodeStats, Encoder, Rejection, Rej
 if TYPE_CHECKING:
     from daemon.config.root import RthsConfig
     from daemon.log.recorder import Recorder
+    from daemon.transport.link import Link
 
 __all__ = ["Peaks", "RunOutcome", "StopFlags", "Supervisor", "verdict"]
 
@@ -232,6 +237,9 @@ class Supervisor:
         Called as ``progress(steps_done, steps_planned)`` a few times a second.
     children_ok
         Called about every 100 ms; returns a description of a dead child process, or None.
+    link
+        The supervisor's end of the udp link (``cfg.loop_link`` "udp"), or None: the loop's
+        outputs come over Zenoh.
     """
 
     def __init__(
@@ -242,8 +250,13 @@ class Supervisor:
         recorder: Recorder | None = None,
         progress: Callable[[int, int], None] | None = None,
         children_ok: Callable[[], str | None] | None = None,
+        link: Link | None = None,
     ) -> None:
         self.cfg = cfg
+        self.link = link
+        self._link_open = link is not None
+        self._link_token = secrets.token_bytes(16)
+        self._link_logged = -10.0
         self.run_id = run_id
         self.keys = Keys(run_id)
         self.listen = listen
@@ -278,6 +291,40 @@ class Supervisor:
 
     # -- callbacks (Zenoh threads: decode, store, flag; no Zenoh calls) -------------------------
     def _output_cb(self, kind: str) -> Callable[[Any], None]:
+        on_data = self._output_data(kind)
+
+        def cb(sample: Any) -> None:
+            on_data(sample.payload.to_bytes())
+
+        return cb
+
+    def _link_reader(self, link: Link) -> None:
+        """The udp link's thread: each node's output to its handler; the rest is rejected."""
+        handlers = {kind: self._output_data(kind) for kind in self._store}
+        recv, token = link.recv, self._link_token
+        while True:
+            try:
+                data, sender = recv()
+            except OSError:
+                return
+            handler = handlers.get(sender) if sender is not None else None
+            if handler is not None:
+                if self._link_open:  # after the run, the safe stop's outputs are no steps
+                    handler(data)
+            elif sender is None and data == token:
+                return
+            else:
+                host, port = link.last_addr
+                rej = Rejection(RejectReason.UNKNOWN_SENDER, f"from {host}:{port}")
+                self.stats.add(rej)
+                now = time.monotonic()
+                if now - self._link_logged >= 1.0:
+                    self._link_logged = now
+                    self.log.warning(
+                        "rejected a datagram on the udp link: %s, no process of the run", rej
+                    )
+
+    def _output_data(self, kind: str) -> Callable[[bytes], None]:
         dec = self._dec[kind].decode
         store = self._store[kind]
         seen, seen_ns = self._seen, self._seen_ns
@@ -290,9 +337,8 @@ class Supervisor:
         # at most a hang limit. A past step is a late arrival.
         ahead = _AHEAD if kind == NUMERICAL else max(_AHEAD, self.cfg.loop.hang_limit)
 
-        def cb(sample: Any) -> None:
+        def on_data(data: bytes) -> None:
             t = mono()
-            data = sample.payload.to_bytes()
             if self._stopping and kind == RIG:
                 return  # the rig's safe-stop ramp on its own clock: not steps of the run
             res = dec(data, None, seen[NUMERICAL] + ahead if kind != RIG else None)
@@ -311,7 +357,7 @@ class Supervisor:
                 else:
                     store[k] = (res, t)
 
-        return cb
+        return on_data
 
     def _on_alive(self, sample: Any) -> None:
         import zenoh
@@ -411,10 +457,16 @@ class Supervisor:
             live.declare_subscriber(keys.alive_all, self._on_alive, history=True)
             session.declare_subscriber(keys.events_all, self._on_event)
             session.declare_subscriber(keys.status_all, self._on_status)
-            outs = [
-                session.declare_subscriber(keys.output(kind), self._output_cb(kind))
-                for kind in self._store
-            ]
+            link = self.link
+            outs = []
+            if link is None:
+                outs = [
+                    session.declare_subscriber(keys.output(kind), self._output_cb(kind))
+                    for kind in self._store
+                ]
+            else:
+                reader = threading.Thread(target=self._link_reader, args=(link,), daemon=True)
+                reader.start()
             cmd_pub = session.declare_publisher(keys.command)
             beat_pub = session.declare_publisher(keys.status(SUPERVISOR))
             try:
@@ -432,10 +484,30 @@ class Supervisor:
             finally:
                 for sub in outs:  # the safe stop's outputs are not steps of the run
                     sub.undeclare()
+                self._link_open = False
                 thaw_gc()
                 self._stop_nodes(cmd_pub, stop, out)
                 token.undeclare()
+                if link is not None:
+                    self._close_link(link)
         return out
+
+    def _close_link(self, link: Link) -> None:
+        """Stop the link's reader; what the kernel dropped is an event (its outputs missing)."""
+        with contextlib.suppress(OSError):
+            link.wake(self._link_token)
+        dropped = link.dropped()
+        if dropped:
+            self._note(
+                Severity.WARNING,
+                Reason.NONE,
+                SUPERVISOR,
+                f"the udp link dropped {dropped} datagrams sent to the supervisor (its receive "
+                "buffer was full): their outputs are missing from their steps' records",
+                None,
+                float(dropped),
+            )
+        link.close()
 
     def _wait_for_nodes(self, stop: StopFlags, out: RunOutcome) -> bool:
         cfg = self.cfg
