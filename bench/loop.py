@@ -1,4 +1,7 @@
-"""Benchmark of the real-time loop: every node a process on this machine, Zenoh on loopback.
+"""Benchmark of the real-time loop: every node a process on this machine, on loopback.
+
+The loop's messages travel as the configuration's ``loop.link`` says (the bundled "auto": the
+udp link for an all-local run; ``-c FILE`` with ``link = "zenoh"``: Zenoh publications).
 
 ``--runs`` runs of ``--duration`` s each (default one of 60 s) at the configuration's own rate
 (real time: 1/dt of its numerical substructure; ``-c deploy/bench-1khz.toml`` is the 1 kHz
@@ -328,6 +331,7 @@ def _bench(args: argparse.Namespace, base: RthsConfig) -> dict[str, Any]:
                 f"floor {name:5s} ring of 3: p50 {f['p50_us']:.0f} µs  p99 {f['p99_us']:.0f}  "
                 f"p99.9 {f['p99_9_us']:.0f}  max {f['max_us']:.0f}"
             )
+    say(f"the loop's messages over {base.loop_link} (loop.link = {base.loop.link!r})")
     compute = node_step_run(args.config, 3000, None)["total"]
     say(f"nodes' compute (decode, step, encode), all three: p50 {compute['p50_us']:.0f} µs")
     runs = []
@@ -368,6 +372,7 @@ def _bench(args: argparse.Namespace, base: RthsConfig) -> dict[str, Any]:
         say(f"nopub {_line(unpublished)}  (record.publish = false)")
     return {
         "config": str(args.config) if args.config else "bundled defaults",
+        "link": base.loop_link,
         "numerical_backend": base.numerical.backend,
         "rate_hz": 1.0 / base.tick_period,
         "bare_clock": floor,

@@ -251,6 +251,7 @@ def node(
     except ValueError as exc:
         raise InputError(str(exc)) from None
     cfg = load_config(config)
+    link = _node_link(cfg, name, link_fd, link_ports)
     eps = list(connect) if connect else None
     if eps is None and cfg.zenoh.connect is None and not cfg.zenoh.routers:
         from daemon.transport.session import _split
@@ -268,7 +269,6 @@ def node(
     lg = logging.getLogger("rths")
     lg.setLevel(logging.INFO)
     lg.addHandler(handler)
-    link = _node_link(cfg, name, link_fd, link_ports)
     return run_node(node_class(name)(cfg), cfg, run_id, eps, link)
 
 

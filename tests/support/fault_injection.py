@@ -488,11 +488,13 @@ def fault_config(
     the deadline policy loose (a shared VM misses deadlines; the cases are about faults), hang
     detection at ``hang_steps`` steps. With ``base`` (a configuration as a mapping, e.g. the
     bundled defaults' or a bench file's): that configuration as it is, policy and all, for
-    ``duration_s``.
+    ``duration_s``. Either way the loop's messages go over Zenoh (``loop.link = "zenoh"``):
+    the watch sees them there and the flood reaches the nodes there (the udp link's refusal
+    of strangers is tested by ``tests/daemon/loop/test_loop_link.py``).
     """
     if base is not None:
         data = json.loads(json.dumps(base))
-        data["loop"] = {**data.get("loop", {}), "duration_s": duration_s}
+        data["loop"] = {**data.get("loop", {}), "duration_s": duration_s, "link": "zenoh"}
         for name, values in sections.items():
             data[name] = {**data.get(name, {}), **values}
         return data
@@ -508,6 +510,7 @@ def fault_config(
             "safe_stop_ramp_s": 0.2,
             "startup_timeout_s": 60.0,
             "shutdown_timeout_s": 2.0,
+            "link": "zenoh",
         },
     }
     for name, values in sections.items():

@@ -1,0 +1,128 @@
+"""The loop's udp link: ports handed over, outputs to their consumers, strangers refused."""
+
+from __future__ import annotations
+
+import socket
+from collections.abc import Iterator
+
+import pytest
+
+from daemon.config.root import RthsConfig, config_from_mapping
+from daemon.errors import ConfigError, InputError
+from daemon.loop.nodes import node_class
+from daemon.transport.link import CONSUMERS, HOST, Link, LinkPorts, bind_link_sockets
+from messages.keys import LOOP_NODES, NODES, SUPERVISOR, Keys
+
+
+@pytest.fixture
+def links() -> Iterator[dict[str, Link]]:
+    socks = bind_link_sockets(NODES)
+    ports = LinkPorts({n: s.getsockname()[1] for n, s in socks.items()})
+    out = {n: Link(s, n, ports) for n, s in socks.items()}
+    for link in out.values():
+        link.sock.settimeout(2.0)
+    yield out
+    for link in out.values():
+        link.close()
+
+
+def test_ports_round_trip_and_bad_ones_are_named() -> None:
+    ports = LinkPorts({"numerical": 4001, "controller": 4002, "rig": 4003, "supervisor": 4004})
+    assert LinkPorts.parse(ports.encode()) == ports
+    with pytest.raises(InputError, match="no port for supervisor"):
+        LinkPorts.parse("numerical=1,controller=2,rig=3")
+    with pytest.raises(InputError, match="not NAME=PORT"):
+        LinkPorts.parse("numerical=1,controller=2,rig=x,supervisor=4")
+    with pytest.raises(InputError, match="two processes on one port"):
+        LinkPorts.parse("numerical=1,controller=1,rig=3,supervisor=4")
+    with pytest.raises(InputError, match="no process of a run"):
+        LinkPorts.parse("numerical=1,controller=2,rig=3,supervisor=4,viewer=5")
+    with pytest.raises(InputError, match="not a port"):
+        LinkPorts.parse("numerical=1,controller=2,rig=3,supervisor=70000")
+
+
+def test_each_output_reaches_its_consumers_named_by_sender(links: dict[str, Link]) -> None:
+    for producer, consumers in CONSUMERS.items():
+        payload = f"output of {producer}".encode()
+        links[producer].send(payload)
+        for c in consumers:
+            assert links[c].recv() == (payload, producer)
+    for link in links.values():  # nothing went anywhere else
+        assert link.drain() == 0
+
+
+def test_a_datagram_from_no_process_of_the_run_has_no_sender_name(
+    links: dict[str, Link],
+) -> None:
+    stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        stranger.sendto(b"forged", (HOST, links["controller"].ports.ports["controller"]))
+        data, sender = links["controller"].recv()
+        assert (data, sender) == (b"forged", None)
+        assert links["controller"].last_addr[1] == stranger.getsockname()[1]
+    finally:
+        stranger.close()
+
+
+def test_wake_puts_the_token_in_the_own_queue_from_no_sender(links: dict[str, Link]) -> None:
+    links["rig"].wake(b"token")
+    assert links["rig"].recv() == (b"token", None)
+
+
+def test_the_kernel_counts_drops_of_a_full_buffer(links: dict[str, Link]) -> None:
+    sup = links[SUPERVISOR]
+    assert sup.dropped() == 0
+    for _ in range(20_000):  # far more than a 1 MiB buffer holds, nobody reading
+        links["numerical"].sock.sendto(bytes(200), (HOST, sup.ports.ports[SUPERVISOR]))
+    dropped = sup.dropped()
+    assert dropped is not None and dropped > 0
+    assert sup.drain() + dropped == 20_000
+
+
+def test_from_fd_checks_the_socket_and_its_port(links: dict[str, Link]) -> None:
+    rig = links["rig"]
+    tcp = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    try:
+        with pytest.raises(InputError, match="not a UDP socket"):
+            Link.from_fd(tcp.fileno(), "rig", rig.ports)
+    finally:
+        tcp.close()
+    with pytest.raises(InputError, match="bound to port"):
+        Link(rig.sock, "controller", rig.ports)
+
+
+def test_consumers_are_the_nodes_inputs_and_side_inputs() -> None:
+    """The link's routes agree with what each node reads (its input key, its side inputs)."""
+    cfg = RthsConfig()
+    keys = Keys("r")
+    readers: dict[str, list[str]] = {n: [SUPERVISOR] for n in LOOP_NODES}
+    for name in LOOP_NODES:
+        node = node_class(name)(cfg)
+        inputs = [node.input_key(keys)] + [k for k, _, _ in node.side_inputs(keys)]
+        for key in inputs:
+            producer = keys.node_of(key)
+            assert producer is not None
+            readers[producer].append(name)
+    assert {n: sorted(c) for n, c in CONSUMERS.items()} == {
+        n: sorted(r) for n, r in readers.items()
+    }
+    # the next node of the critical path comes first
+    assert [CONSUMERS[n][0] for n in LOOP_NODES] == ["controller", "rig", "numerical"]
+
+
+def test_auto_is_udp_for_an_all_local_run_else_zenoh() -> None:
+    assert RthsConfig().loop_link == "udp"
+    assert config_from_mapping({"loop": {"spawn": ["numerical", "rig"]}}).loop_link == "zenoh"
+    assert config_from_mapping({"loop": {"link": "zenoh"}}).loop_link == "zenoh"
+    base = RthsConfig()  # model_copy: the TLS files' checks are not what is tested here
+    tls = base.zenoh.model_copy(update={"tls": base.zenoh.tls.model_copy(update={"enabled": True})})
+    assert base.model_copy(update={"zenoh": tls}).loop_link == "zenoh"
+    acl = base.zenoh.access_control.model_copy(update={"enabled": True})
+    secured = base.zenoh.model_copy(update={"access_control": acl})
+    assert base.model_copy(update={"zenoh": secured}).loop_link == "zenoh"
+
+
+def test_udp_with_a_node_not_spawned_here_is_refused_naming_it() -> None:
+    with pytest.raises(ConfigError) as err:
+        config_from_mapping({"loop": {"link": "udp", "spawn": ["numerical", "controller"]}})
+    assert "loop.link" in str(err.value) and "missing: rig" in str(err.value)
