@@ -251,7 +251,6 @@ def node(
     except ValueError as exc:
         raise InputError(str(exc)) from None
     cfg = load_config(config)
-    link = _node_link(cfg, name, link_fd, link_ports)
     eps = list(connect) if connect else None
     if eps is None and cfg.zenoh.connect is None and not cfg.zenoh.routers:
         from daemon.transport.session import _split
@@ -264,6 +263,7 @@ def node(
     from daemon.transport.checks import check_transport
 
     check_transport(cfg.zenoh, cfg.zenoh.node_listen)  # before any session: TLS files, routers
+    link = _node_link(cfg, name, link_fd, link_ports)
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(logging.Formatter("%(asctime)s %(name)s %(levelname)s %(message)s"))
     lg = logging.getLogger("rths")

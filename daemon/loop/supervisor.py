@@ -733,8 +733,10 @@ class Supervisor:
             miss = bool(after.held)
             f_applied = after.f_ss
             force_us = None if miss else after.f_latency_us
-        else:  # the last step, or the next output lost: judged on what reached the supervisor
-            ref = num[1] if num is not None else slot_ns
+        else:  # the last step, or the next output lost: judged on what reached the supervisor,
+            # against the slot's start on the link (one machine, one clock), else against
+            # NumericalOutput(j)'s arrival (a node's clock may be another machine's)
+            ref = num[1] if num is not None and self.link is None else slot_ns
             miss = rig_ns is None or rig_ns - ref > run.deadline_ns
             f_applied = run.last_good if miss else rig[0].msg.f_ss  # type: ignore[union-attr]
         if not miss:

@@ -121,7 +121,17 @@ def test_datagrams_of_a_stranger_are_refused_where_they_land_and_change_nothing(
 def test_a_node_started_by_hand_with_a_udp_configuration_is_told_why(tmp_path: Path) -> None:
     _, path = _cfg(tmp_path, 1.0)
     p = subprocess.run(
-        [*RTHS, "node", "rig", "-c", str(path), "--run-id", "hand-1"],
+        [
+            *RTHS,
+            "node",
+            "rig",
+            "-c",
+            str(path),
+            "--run-id",
+            "hand-1",
+            "--connect",
+            "tcp/127.0.0.1:9",
+        ],
         capture_output=True,
         text=True,
         timeout=60,

@@ -59,9 +59,11 @@ def test_the_default_config_listens_on_loopback_only() -> None:
 
 
 def test_a_running_node_listens_on_loopback_only(tmp_path: Path) -> None:
-    """A node started as on a bench (defaults), waiting for its supervisor: its sockets."""
+    """A node started by hand as on a bench (defaults; the others are the supervisor's to
+    spawn), waiting for its supervisor: its sockets."""
     cfg_file = tmp_path / "c.json"
-    cfg_file.write_text(json.dumps(RthsConfig().model_dump(mode="json")))
+    cfg = config_from_mapping({"loop": {"spawn": ["numerical", "rig"]}})
+    cfg_file.write_text(json.dumps(cfg.model_dump(mode="json")))
     (sup,) = resolve_listen(["tcp/127.0.0.1:0"])  # nobody there: the node waits
     proc = subprocess.Popen(
         [*NODE_CMD, "controller", "-c", str(cfg_file), "--run-id", "sock-1", "--connect", sup],
