@@ -86,6 +86,7 @@ def summary(res: RunResult) -> dict[str, Any]:
         "deadline_ms": cfg.deadline * 1e3,
         "duration_s": cfg.loop.duration_s,
         "numerical_backend": cfg.numerical.backend,
+        "link": cfg.loop_link,
         "rig": rig,
         "steps": {
             "planned": o.steps_planned,
@@ -140,7 +141,8 @@ def summary_table(s: dict[str, Any]) -> Table:
     t.add_row(
         "steps",
         f"{st['ticked']:,} of {st['planned']:,} at {s['rate_hz']:g} Hz "
-        f"(deadline {s['deadline_ms']:g} ms), backend {s['numerical_backend']}",
+        f"(deadline {s['deadline_ms']:g} ms), backend {s['numerical_backend']}, "
+        f"over {s['link']}",
     )
     t.add_row(
         "misses",
