@@ -1,12 +1,15 @@
 """Fault injection, the whole matrix: every process × SIGKILL / SIGSTOP / malformed flood.
 
-For each case a real run (``rths run``, its three node processes, Zenoh on loopback) is started, the
+For each case a real run (``rths run``, its three node processes, on loopback) is started, the
 fault is injected once the run is stepping, and the outcome is checked (the expectations are in
 :mod:`tests.support.fault_injection`). Prints one row per case: whether the outcome is what the
 bench must do; how many runs it took (a run that faulted on its own before the injection, a VM pause
 taken for a hang, is run again); how long the fault took to be detected (ms, and steps of 2 ms: the
 target is 50 ms, 25 steps) and by whom; the exit code and reason; the steps in the log; for floods
-the payloads sent and rejected. ``--json`` prints the same as JSON.
+the payloads sent and rejected. ``--json`` prints the same as JSON. A node's SIGKILL or SIGSTOP runs
+with the loop's messages on the link the configuration picks (the udp link for an all-local run);
+the supervisor's faults and the floods run them over Zenoh, where the harness sees the rig's outputs
+and its flood reaches the nodes.
 
     python bench/faults.py                      # 12 cases, a few minutes on 2 cores
     python bench/faults.py --node rig --fault sigstop --json

@@ -276,9 +276,19 @@ class RunWatch:
 
     # queries
     def step(self, name: str = "out/numerical") -> int:
-        """The latest step seen on ``rths/<run>/<name>`` (-1 if none)."""
+        """The latest step seen on ``rths/<run>/<name>`` (-1 if none).
+
+        A run on the udp link puts no output on Zenoh: for ``out/NODE`` the steps of that node's
+        latest status stand in (at most ``loop.status_interval_s`` old).
+        """
         with self._lock:
-            return self.last_step.get(name, -1)
+            seen = self.last_step.get(name, -1)
+        node = name.removeprefix("out/")
+        if seen < 0 and node in LOOP_NODES:
+            st = self.last_status(node)
+            if st is not None and st[0] is LifecycleState.ACTIVE:
+                return st[1] - 1
+        return seen
 
     def wait_stepping(
         self, min_steps: int, timeout_s: float, proc: subprocess.Popen[bytes] | None = None
@@ -480,6 +490,7 @@ def fault_config(
     hang_steps: int | None = 20,
     *,
     base: dict[str, Any] | None = None,
+    link: str = "zenoh",
     **sections: Any,
 ) -> dict[str, Any]:
     """The configuration of a fault run (JSON-ready).
@@ -488,13 +499,14 @@ def fault_config(
     the deadline policy loose (a shared VM misses deadlines; the cases are about faults), hang
     detection at ``hang_steps`` steps. With ``base`` (a configuration as a mapping, e.g. the
     bundled defaults' or a bench file's): that configuration as it is, policy and all, for
-    ``duration_s``. Either way the loop's messages go over Zenoh (``loop.link = "zenoh"``):
-    the watch sees them there and the flood reaches the nodes there (the udp link's refusal
-    of strangers is tested by ``tests/daemon/loop/test_loop_link.py``).
+    ``duration_s``. The loop's messages go as ``link`` says (``loop.link``): by default over
+    Zenoh, where the watch sees every output and the flood reaches the nodes (the udp link's
+    refusal of strangers is tested by ``tests/daemon/loop/test_loop_link.py``); a node fault
+    is also run over the udp link (``link="auto"``), the watch then following the statuses.
     """
     if base is not None:
         data = json.loads(json.dumps(base))
-        data["loop"] = {**data.get("loop", {}), "duration_s": duration_s, "link": "zenoh"}
+        data["loop"] = {**data.get("loop", {}), "duration_s": duration_s, "link": link}
         for name, values in sections.items():
             data[name] = {**data.get(name, {}), **values}
         return data
@@ -510,7 +522,7 @@ def fault_config(
             "safe_stop_ramp_s": 0.2,
             "startup_timeout_s": 60.0,
             "shutdown_timeout_s": 2.0,
-            "link": "zenoh",
+            "link": link,
         },
     }
     for name, values in sections.items():
@@ -645,7 +657,10 @@ def _run_once(
     t_start = time.monotonic()
     work.mkdir(parents=True, exist_ok=True)
     (listen,) = resolve_listen(["tcp/127.0.0.1:0"])
-    data = fault_config(duration_s, hang_steps, base=base, zenoh={"listen": [listen]})
+    # a node's fault over the link the configuration picks; the supervisor's and the flood
+    # over Zenoh, where the watch sees the rig's outputs and the flood reaches the nodes
+    link = "zenoh" if case.fault == "flood" or case.node == "supervisor" else "auto"
+    data = fault_config(duration_s, hang_steps, base=base, link=link, zenoh={"listen": [listen]})
     cfg = config_from_mapping(data, "fault case")
     cfg_path = work / "config.json"
     cfg_path.write_text(json.dumps(cfg.model_dump(mode="json")))
@@ -878,12 +893,18 @@ def _check_outcome(
     if watch is not None and case.node != "rig":
         # the rig is the actuator: its backend ramps the command to neutral and reports STOPPED
         # once there, its last outputs carrying the zero current it set (a killed rig took its
-        # actuator with it: a hardware rig's own watchdog holds it)
+        # actuator with it: a hardware rig's own watchdog holds it). Over the udp link the
+        # outputs are not on Zenoh: the rig's report of its confirmed safe stop stands in
         st = watch.last_status("rig")
         res.check(st is not None and st[0] is LifecycleState.STOPPED, f"rig not stopped: {st}")
-        res.check(_rig_safe(watch), "the actuator command did not reach 0")
-        rig = watch.last_rig
-        res.check(rig is not None and rig.current_cmd == 0.0, "the damper current did not go to 0")
+        if cfg.loop_link == "udp":
+            stop = ((summary.get("rig") or {}).get("safe_stop")) or {}
+            res.check(bool(stop.get("confirmed")), f"the rig's safe stop not confirmed: {stop}")
+        else:
+            res.check(_rig_safe(watch), "the actuator command did not reach 0")
+            rig = watch.last_rig
+            ok = rig is not None and rig.current_cmd == 0.0
+            res.check(ok, "the damper current did not go to 0")
     ticked = res.steps_ticked or 0
     res.check(res.steps_recorded == ticked, f"log holds {res.steps_recorded} of {ticked} steps")
     res.check(res.log_complete is True, "the log is not complete")
