@@ -72,8 +72,8 @@ def _finish(proc: subprocess.Popen[bytes], timeout: float = 120.0) -> dict[str, 
 
 def _physics(tmp: Path, **loop: Any) -> Path:
     """The loose fault-run configuration (simply supported bridge, physics) as a file, its
-    embankments long enough for 12 s of route."""
-    data = fault_config(loop.pop("duration_s", 3.0), None)
+    embankments long enough for 12 s of route; the loop on the link a user's run picks."""
+    data = fault_config(loop.pop("duration_s", 3.0), None, link="auto")
     data["loop"].update(loop)
     data["bridge"]["approach_length"] = 400.0
     cfg = config_from_mapping(data, "test")
