@@ -233,23 +233,27 @@ def run_loop(
             why = "record.enabled = false" if record is True else "--no-record"
         raise InputError(f"--live shows the records the run logs and publishes: drop {why}")
     preflight(cfg, source, record_path=record_path)
-    logs_dir, cfg_json = _prepare_files(cfg, record_path, rid)
-    cfg_path = logs_dir / "config.json"
-    listen = resolve_listen(cfg.zenoh.listen)
-    connect = list(cfg.zenoh.connect) if cfg.zenoh.connect is not None else listen
-    viewer = _start_viewer(live, rid, connect, cfg_path, logs_dir)
+    # the link's sockets first: a failure to bind them leaves nothing written or started
+    socks = bind_link_sockets(NODES) if cfg.loop_link == "udp" else None
+    viewer = None
     try:
+        logs_dir, cfg_json = _prepare_files(cfg, record_path, rid)
+        cfg_path = logs_dir / "config.json"
+        listen = resolve_listen(cfg.zenoh.listen)
+        connect = list(cfg.zenoh.connect) if cfg.zenoh.connect is not None else listen
+        viewer = _start_viewer(live, rid, connect, cfg_path, logs_dir)
         recorder = _start_recorder(record_path, rid, cfg, listen, cfg_json)
     except BaseException:
         if viewer is not None:
             viewer.stop()
+        for sock in (socks or {}).values():
+            sock.close()
         raise
     flags = flags or StopFlags()
     children: dict[str, Child] = {}
     outcome = RunOutcome(rid)
     codes: dict[str, int | None] = {}
     stats = None
-    socks = bind_link_sockets(NODES) if cfg.loop_link == "udp" else None
     sup_link = None
     if socks is not None:
         ports = LinkPorts({n: s.getsockname()[1] for n, s in socks.items()})

@@ -270,7 +270,8 @@ class NodeRunner:
         """A clocked node's link reader."""
         self._link_side: dict[str, Callable[[bytes], None]] = {}
         """On the link: a side input's handler by its producer's name."""
-        self._upstream = self.keys.node_of(node.input_key(self.keys))
+        self._in_key = node.input_key(self.keys)
+        self._upstream = self.keys.node_of(self._in_key)
         self._done = threading.Event()
         self._status_ns = round(cfg.loop.status_interval_s * 1e9)
         self._next_status = 0
@@ -364,7 +365,7 @@ class NodeRunner:
 
     def _on_clocked_input(self, sample: Any) -> None:
         """Zenoh's thread (clocked nodes): keep the newest input with its arrival time."""
-        self._clocked_data(sample.payload.to_bytes(), time.monotonic_ns(), str(sample.key_expr))
+        self._clocked_data(sample.payload.to_bytes(), time.monotonic_ns(), self._in_key)
 
     def _clocked_reader(self) -> None:
         """The link's reader thread (clocked nodes): keep the newest input, drop the rest."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import socket
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 
@@ -126,3 +127,18 @@ def test_udp_with_a_node_not_spawned_here_is_refused_naming_it() -> None:
     with pytest.raises(ConfigError) as err:
         config_from_mapping({"loop": {"link": "udp", "spawn": ["numerical", "controller"]}})
     assert "loop.link" in str(err.value) and "missing: rig" in str(err.value)
+
+
+def test_a_link_that_cannot_bind_starts_and_writes_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from daemon.loop import launcher
+
+    def refuse(names: object) -> None:
+        raise InputError("loop.link = 'udp': cannot bind a socket on 127.0.0.1: no")
+
+    monkeypatch.setattr(launcher, "bind_link_sockets", refuse)
+    cfg = config_from_mapping({"loop": {"duration_s": 1.0}})
+    with pytest.raises(InputError, match="cannot bind"):
+        launcher.run_loop(cfg, record=tmp_path / "run.mcap")
+    assert list(tmp_path.iterdir()) == []
