@@ -153,9 +153,11 @@ def test_deadline_policy_aborts_and_holds_the_force(tmp_path: Path) -> None:
     res = run_loop(cfg, record=path)
     o = res.outcome
     assert res.exit_code == 4 and o.reason.name == "DEADLINE_CONSECUTIVE", o.message
-    # step k's verdict comes with NumericalOutput(k+1); SAFE_STOP then reaches the clock within
-    # a few periods (20 ms allowed for a loaded machine)
-    assert 25 < o.steps_ticked <= 25 + 10
+    # the 25th miss is step 24's (its verdict comes with NumericalOutput(25)); the supervisor
+    # closes steps in batches, so the abort counts 25 or a few more steps, and SAFE_STOP reaches
+    # the clock within a few periods (20 ms allowed for a loaded machine). A slot the clock
+    # skipped (a stall of a loaded machine) counts as a miss too, one step fewer recorded
+    assert 25 <= o.steps_ticked + o.skipped_slots <= 25 + 10
     steps = list(LogReader(path).steps())
     assert all(s.deadline_miss and s.held for s in steps)
     assert all(s.f_ss_applied == 0.0 for s in steps)  # nothing on time: F_ss(−1) = 0 held

@@ -151,7 +151,9 @@ def test_a_second_ctrl_c_skips_the_waits(tmp_path: Path) -> None:
     twice, s2 = _interrupt_time(tmp_path / "two", "sigint-twice", 2)
     assert s1["_returncode"] == s2["_returncode"] == 130
     assert once >= 4.0, once  # the ramp, waited for
-    assert twice < 2.5, twice  # neither the ramp nor the nodes' shutdown waited for
+    # shorter than the ramp alone: neither it nor the nodes' shutdown (5 s) was waited for (the
+    # rest is the processes' teardown, which a loaded shared VM stretches to 3 s)
+    assert twice < 4.0, twice
     assert node_pids("sigint-twice") == {}  # terminated (or killed), then joined
     r = LogReader(tmp_path / "two" / "run.mcap")
     assert sum(1 for _ in r.steps()) > 0 and r.truncation is None  # the log is still finished
