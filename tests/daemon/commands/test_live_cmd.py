@@ -48,7 +48,7 @@ def _run_config(tmp_path: Path, **zenoh: Any) -> Path:
         "numerical": {"backend": "physics"},
         "loop": {
             "duration_s": 1.0, "abort_consecutive": 100_000, "abort_ratio": 1.0, "miss_budget": 1.0,
-            "safe_stop_ramp_s": 0.1, "startup_timeout_s": 60.0,
+            "safe_stop_ramp_s": 0.1, "startup_timeout_s": 60.0, "hang_steps": 250,
         },
         "zenoh": zenoh,
     }  # fmt: skip

@@ -109,7 +109,7 @@ def test_a_real_run_reproduces_exactly(tmp_path: Path) -> None:
             "bridge": {"kind": "simply_supported"},
             "numerical": {"backend": "physics"},  # the LSTM is for the suspension bridge
             "loop": {"duration_s": 0.5, "abort_consecutive": 100_000, "abort_ratio": 1.0,
-            "miss_budget": 1.0,
+            "miss_budget": 1.0, "hang_steps": 250,  # a VM stall is no hang here
                      "safe_stop_ramp_s": 0.1, "startup_timeout_s": 60.0},
         }
     )  # fmt: skip

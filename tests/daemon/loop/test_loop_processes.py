@@ -46,6 +46,7 @@ def _cfg(**sections: Any) -> RthsConfig:
             "abort_consecutive": 100_000,  # a shared VM stalls; these tests are not about that
             "abort_ratio": 1.0,
             "miss_budget": 1.0,
+            "hang_steps": 250,  # nor about a process it stalls past 44 ms (a hang's limit)
             "safe_stop_ramp_s": 0.1,
             "startup_timeout_s": 60.0,
         },

@@ -37,6 +37,7 @@ def _cfg(routers: list[str], **zenoh: Any) -> RthsConfig:
                 "abort_consecutive": 100_000,
                 "abort_ratio": 1.0,
                 "miss_budget": 1.0,
+                "hang_steps": 250,  # a shared VM stalls a process past 44 ms now and then
                 "safe_stop_ramp_s": 0.1,
             },
             "zenoh": {"mode": "client", "routers": routers, **zenoh},

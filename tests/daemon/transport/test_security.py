@@ -185,6 +185,7 @@ def _tls_run_cfg(folder: Path, **loop: Any) -> RthsConfig:
                 "abort_consecutive": 100_000,
                 "abort_ratio": 1.0,
                 "miss_budget": 1.0,
+                "hang_steps": 250,  # a shared VM stalls a process past 44 ms now and then
                 "safe_stop_ramp_s": 0.1,
                 **loop,
             },
