@@ -53,8 +53,9 @@ def test_two_benches_on_one_network_do_not_cross(
         runs = {"a": "bench-a-0001", "b": "bench-b-0001"}
         cfgs = {}
         for name, rid in runs.items():
-            # 3 s: the 1 s flood (from step 200) ends well before the run, so a loaded machine
-            # still takes every forced message while the clock runs
+            # 3 s: the 1 s flood (from step 200, stopped at step 1200 if it started late) ends
+            # well before the run, so a loaded machine still takes every forced message while
+            # the clock runs
             data = fault_config(3.0, 100_000, zenoh={"routers": [router_ep]})
             cfg = config_from_mapping(data)
             cfgs[name] = cfg
@@ -105,12 +106,14 @@ def test_two_benches_on_one_network_do_not_cross(
         enc_b = Encoder(runs["b"])
         sent = 0
         t0 = nxt = time.monotonic()
-        while (now := time.monotonic()) - t0 < 1.0:  # paced on absolute times, catching up
-            if now < nxt:
+        # for 1 s, and only while A steps with 0.6 s to go: A's clock counts what reaches it
+        # while it runs, and a loaded machine can start the flood late
+        while (now := time.monotonic()) - t0 < 1.0 and (k := wa.step("out/numerical")) < 1200:
+            if now < nxt:  # paced on absolute times, catching up
                 time.sleep(nxt - now)
             nxt += 1 / 600
             forged = RigOutput(123.0, 0.5, 0.5, 1e-3, 0.0, 10.0, 0)
-            pub.put(enc_b.encode(forged, wa.step("out/numerical")))
+            pub.put(enc_b.encode(forged, k))
             sent += 1
         rate = sent / (time.monotonic() - t0)
         outs = {n: p.communicate(timeout=90) for n, p in procs.items()}
@@ -128,7 +131,7 @@ def test_two_benches_on_one_network_do_not_cross(
         s = json.loads(out)
         assert procs[name].returncode == 0 and s["clean"], (name, s["message"], err[-800:])
         assert s["steps"]["ticked"] == s["steps"]["planned"] == 1500
-    assert rate > 500
+    assert rate > 500 and sent >= 200, (rate, sent)
     # the wide observer saw both runs, each under its own tag only, and nothing foreign on A
     assert seen["a"] == {run_tag(runs["a"])} and seen["b"] == {run_tag(runs["b"])}
     assert strays == []
