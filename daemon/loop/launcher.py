@@ -130,20 +130,21 @@ def _spawn(
     run_id: str,
     connect: list[str],
     logs_dir: Path,
-    link: dict[str, socket.socket] | None = None,
+    link: tuple[dict[str, socket.socket], LinkPorts] | None = None,
 ) -> dict[str, Child]:
-    """Start the nodes; with ``link``, each inherits its own socket (and is told the ports)."""
+    """Start the nodes; with ``link`` (the sockets and their ports), each inherits its own
+    socket and is told the ports."""
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     out: dict[str, Child] = {}
-    ports = LinkPorts({n: s.getsockname()[1] for n, s in link.items()}) if link else None
     for name in names:
         cmd = [sys.executable, "-m", "daemon.cli", "node", name, "--config", str(cfg_path)]
         cmd += ["--run-id", run_id]
         for ep in connect:
             cmd += ["--connect", ep]
         fds: tuple[int, ...] = ()
-        if link is not None and ports is not None:
-            fds = (link[name].fileno(),)
+        if link is not None:
+            socks, ports = link
+            fds = (socks[name].fileno(),)
             cmd += ["--link-fd", str(fds[0]), "--link-ports", ports.encode()]
         path = logs_dir / f"{name}.log"
         f = path.open("wb")
@@ -255,15 +256,16 @@ def run_loop(
     codes: dict[str, int | None] = {}
     stats = None
     sup_link = None
+    link = None
     if socks is not None:
-        ports = LinkPorts({n: s.getsockname()[1] for n, s in socks.items()})
-        sup_link = Link(socks[SUPERVISOR], SUPERVISOR, ports)
+        link = (socks, LinkPorts({n: s.getsockname()[1] for n, s in socks.items()}))
+        sup_link = Link(socks[SUPERVISOR], SUPERVISOR, link[1])
     with _supervisor_log(logs_dir), keep_awake(cfg.rt) as awake:
         try:
             with capture_signals(flags):
                 spawn = list(cfg.loop.spawn)
                 try:
-                    children = _spawn(spawn, cfg_path, rid, connect, logs_dir, socks)
+                    children = _spawn(spawn, cfg_path, rid, connect, logs_dir, link)
                 finally:
                     for name, s in (socks or {}).items():
                         if name != SUPERVISOR:

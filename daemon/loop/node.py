@@ -666,13 +666,10 @@ class NodeRunner:
         return int(self.exit_code)
 
     def _close_link(self, link: Link) -> None:
-        """Stop the link's reader, report what the kernel dropped, close the sockets."""
-        with contextlib.suppress(OSError):
-            link.wake(self._nonce)  # a clocked node's reader returns on it
-        dropped = link.dropped()
+        """Stop the link's reader, close the sockets, and log what the kernel dropped."""
+        dropped = link.shut(self._nonce)
         if dropped:
             self.log.warning("the udp link dropped %d datagrams sent to this node", dropped)
-        link.close()
 
     def _drain_commands(self) -> None:
         """Act on the queued commands (a safe stop raises out of the loop when done)."""
@@ -732,17 +729,25 @@ class NodeRunner:
             self._rejected(res, in_key)
             return
         self._last_input_ns = t_in
-        try:
-            rc, out = self.node.step(k, res.msg, t_in)
-        except StepFaultError as exc:
-            self._fault(exc.reason, str(exc), exc.value)
+        got = self._guarded(self.node.step, k, res.msg, t_in)
+        if got is None:
             return
-        except Exception as exc:
-            self._fault(Reason.INTERNAL_ERROR, f"{type(exc).__name__}: {exc}", 0.0, exc)
-            return
+        rc, out = got
         if out is not None:
             self._send(self.encoder.encode(out, k))
         self._after_step(k, rc, t_in)
+
+    def _guarded(
+        self, step: Callable[..., tuple[ReturnType, Message | None]], *args: Any
+    ) -> tuple[ReturnType, Message | None] | None:
+        """``step(*args)`` (the node's step or tick); None if it raised, made the node's fault."""
+        try:
+            return step(*args)
+        except StepFaultError as exc:
+            self._fault(exc.reason, str(exc), exc.value)
+        except Exception as exc:
+            self._fault(Reason.INTERNAL_ERROR, f"{type(exc).__name__}: {exc}", 0.0, exc)
+        return None
 
     def _after_step(self, k: int, rc: ReturnType, t_in: int) -> None:
         self.expected = k + 1
@@ -763,7 +768,7 @@ class NodeRunner:
         """Clocked: wait for START, then step k at slot k with the input of step k−1."""
         node = self.node
         enc = self.encoder.encode
-        pub = self._send
+        pub, guarded = self._send, self._guarded
         while not self._started.is_set():  # commands until START (or a stop)
             try:
                 cmd = self._commands.get(timeout=0.05)
@@ -791,14 +796,10 @@ class NodeRunner:
                 msg, latency, late, slot.planned_ns, slot.late_ns / 1e3, slot.skipped
             )
             prev_slot = slot.planned_ns
-            try:
-                rc, out = node.tick(k, clock)
-            except StepFaultError as exc:
-                self._fault(exc.reason, str(exc), exc.value)
+            got = guarded(node.tick, k, clock)
+            if got is None:
                 continue
-            except Exception as exc:
-                self._fault(Reason.INTERNAL_ERROR, f"{type(exc).__name__}: {exc}", 0.0, exc)
-                continue
+            rc, out = got
             if out is not None:
                 pub(enc(out, k))
             if rc is ReturnType.DEACTIVATE:

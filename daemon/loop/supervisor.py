@@ -29,7 +29,6 @@ steps and check.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import logging
 import math
@@ -493,10 +492,8 @@ class Supervisor:
         return out
 
     def _close_link(self, link: Link) -> None:
-        """Stop the link's reader; what the kernel dropped is an event (its outputs missing)."""
-        with contextlib.suppress(OSError):
-            link.wake(self._link_token)
-        dropped = link.dropped()
+        """Stop the link's reader, close the sockets; what the kernel dropped is an event."""
+        dropped = link.shut(self._link_token)
         if dropped:
             self._note(
                 Severity.WARNING,
@@ -507,7 +504,6 @@ class Supervisor:
                 None,
                 float(dropped),
             )
-        link.close()
 
     def _wait_for_nodes(self, stop: StopFlags, out: RunOutcome) -> bool:
         cfg = self.cfg

@@ -179,9 +179,7 @@ class Link:
         while True:
             try:
                 self.sock.recv(MAX_DATAGRAM, socket.MSG_DONTWAIT)
-            except (BlockingIOError, InterruptedError):
-                return n
-            except OSError:
+            except OSError:  # nothing queued (BlockingIOError), or the socket closed
                 return n
             n += 1
 
@@ -208,6 +206,18 @@ class Link:
             if len(cols) > 12 and cols[1] == want:
                 return int(cols[-1])
         return None
+
+    def shut(self, token: bytes) -> int | None:
+        """Wake this process's reader with ``token``, close the sockets; what was dropped.
+
+        The reader returns on ``token`` (:meth:`wake`); the count is the kernel's
+        (:meth:`dropped`, None where that is unknown).
+        """
+        with contextlib.suppress(OSError):
+            self.wake(token)
+        dropped = self.dropped()
+        self.close()
+        return dropped
 
     def close(self) -> None:
         """Close the sockets."""

@@ -80,6 +80,32 @@ def test_the_kernel_counts_drops_of_a_full_buffer(links: dict[str, Link]) -> Non
     assert sup.drain() + dropped == 20_000
 
 
+def test_shut_wakes_the_blocked_reader_closes_and_returns_the_drops(
+    links: dict[str, Link],
+) -> None:
+    import threading
+
+    rig = links["rig"]
+    rig.sock.settimeout(None)
+    links["controller"].send(b"output")  # to the rig, queued
+    got: list[tuple[bytes, str | None]] = []
+
+    def reader() -> None:  # as a node's: ends on the token, or on the socket closed
+        while not got or got[-1][1] is not None:
+            try:
+                got.append(rig.recv())
+            except OSError:
+                return
+
+    t = threading.Thread(target=reader)
+    t.start()
+    assert rig.shut(b"token") == 0
+    t.join(5.0)
+    assert not t.is_alive() and got[0] == (b"output", "controller")
+    assert got[1:] in ([], [(b"token", None)])
+    assert rig.sock.fileno() == -1  # closed
+
+
 def test_from_fd_checks_the_socket_and_its_port(links: dict[str, Link]) -> None:
     rig = links["rig"]
     tcp = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
