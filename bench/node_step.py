@@ -1,6 +1,6 @@
 """The Python around the math: each node's whole step, as its process runs it, without transport.
 
-Usage: python bench/node_step.py [-c FILE] [--steps 5000] [--profile NODE] [--json]
+Usage: python bench/node_step.py [-c FILE] [--steps 5000] [--profile NODE] [--idle-s S] [--json]
 
 Builds the three loop nodes of the configuration in this process (the numerical substructure,
 the ATS controller, the rig backend) and drives them around the ring as the loop does, step
@@ -11,7 +11,8 @@ and decoded by the numerical node for the next step. Each node's share is timed 
 encode): what a node adds to a hop beyond Zenoh. Prints per node and for the three together
 p50 / p99 / p99.9 / max / mean (µs); ``--profile NODE`` runs cProfile over that node's steps
 and prints its top functions. The gc settings and thread counts are the loop's
-(``[rt]``).
+(``[rt]``). ``--idle-s`` sleeps after each step as the loop idles between its steps (about
+1.7 ms of a 2 ms period), to time steps that start after an idle gap, as the loop's do.
 """
 
 from __future__ import annotations
@@ -43,7 +44,9 @@ from messages.wire import Decoder, Encoder
 RUN = "bench-node-step"
 
 
-def run(cfg_path: Path | None, steps: int, profile: str | None) -> dict[str, Any]:
+def run(
+    cfg_path: Path | None, steps: int, profile: str | None, idle_s: float = 0.0
+) -> dict[str, Any]:
     cfg = load_config(cfg_path)
     nodes = {name: node_class(name)(cfg) for name in (NUMERICAL, CONTROLLER, RIG)}
     for node in nodes.values():
@@ -96,6 +99,8 @@ def run(cfg_path: Path | None, steps: int, profile: str | None) -> dict[str, Any
             times[NUMERICAL][k] = t1 - t0
             times[CONTROLLER][k] = t2 - t1
             times[RIG][k] = t3 - t2
+            if idle_s > 0.0:
+                time.sleep(idle_s)  # the loop's idle between steps: caches go cold
     finally:
         thaw_gc()
     skip = min(200, steps // 10)  # warm-up
@@ -104,6 +109,7 @@ def run(cfg_path: Path | None, steps: int, profile: str | None) -> dict[str, Any
         "numerical_backend": cfg.numerical.backend,
         "rig_backend": cfg.rig.backend,
         "steps": steps - skip,
+        "idle_s": idle_s,
         "python": platform.python_version(),
         "nodes": {name: latency_stats(t[skip:]) for name, t in times.items()},
         "total": latency_stats(sum(t[skip:] for t in times.values())),
@@ -120,13 +126,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("-c", "--config", type=Path, help="TOML config (default: bundled)")
     ap.add_argument("--steps", type=int, default=5000, help="steps (5000)")
     ap.add_argument("--profile", choices=(NUMERICAL, CONTROLLER, RIG), help="cProfile a node")
+    ap.add_argument(
+        "--idle-s",
+        type=float,
+        default=0.0,
+        help="sleep this long (s) after each step, as the loop idles between steps (0)",
+    )
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
-    res = run(args.config, args.steps, args.profile)
+    if not 0.0 <= args.idle_s <= 1.0:
+        ap.error(f"--idle-s {args.idle_s}: give 0 to 1 s")
+    res = run(args.config, args.steps, args.profile, args.idle_s)
     if args.json:
         print(json.dumps({k: v for k, v in res.items() if k != "profile"}, indent=2))
         return 0
-    print(f"{res['steps']} steps, {res['numerical_backend']} / {res['rig_backend']} backends")
+    idle = f", {res['idle_s'] * 1e3:g} ms idle after each" if res["idle_s"] else ""
+    print(f"{res['steps']} steps, {res['numerical_backend']} / {res['rig_backend']} backends{idle}")
     for name, st in (*res["nodes"].items(), ("all three", res["total"])):
         print(
             f"  {name:10s} p50 {st['p50_us']:7.1f} µs  p99 {st['p99_us']:7.1f}  "
