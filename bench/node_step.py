@@ -100,7 +100,7 @@ def run(
             times[CONTROLLER][k] = t2 - t1
             times[RIG][k] = t3 - t2
             if idle_s > 0.0:
-                time.sleep(idle_s)  # the loop's idle between steps: caches go cold
+                time.sleep(idle_s)  # the loop's idle between steps
     finally:
         thaw_gc()
     skip = min(200, steps // 10)  # warm-up

@@ -84,6 +84,7 @@ def test_shut_wakes_the_blocked_reader_closes_and_returns_the_drops(
     links: dict[str, Link],
 ) -> None:
     import threading
+    import time
 
     rig = links["rig"]
     rig.sock.settimeout(None)
@@ -99,6 +100,9 @@ def test_shut_wakes_the_blocked_reader_closes_and_returns_the_drops(
 
     t = threading.Thread(target=reader)
     t.start()
+    end = time.monotonic() + 5.0
+    while not got and time.monotonic() < end:  # the reader has taken the output
+        time.sleep(0.001)
     assert rig.shut(b"token") == 0
     t.join(5.0)
     assert not t.is_alive() and got[0] == (b"output", "controller")
