@@ -372,7 +372,7 @@ class NodeRunner:
         link = self.link
         assert link is not None
         recv, mono, nonce, upstream = link.recv, time.monotonic_ns, self._nonce, self._upstream
-        key = self.node.input_key(self.keys)
+        key = self._in_key
         while True:
             try:
                 data, sender = recv()
@@ -548,7 +548,7 @@ class NodeRunner:
     def _declare(self, session: Any) -> Any:
         """Subscriptions and publishers of the run; the input FIFO (event-driven nodes)."""
         node, keys, link = self.node, self.keys, self.link
-        in_key = node.input_key(keys)
+        in_key = self._in_key
         sub = None
         if node.CLOCKED:
             if link is None:
@@ -636,7 +636,7 @@ class NodeRunner:
         token = session.liveliness().declare_token(keys.alive(node.NAME))
         self.state = LifecycleState.INACTIVE
         self._publish_status()
-        self.log.info("up: %s → %s", node.input_key(keys), node.output_key(keys))
+        self.log.info("up: %s → %s", self._in_key, node.output_key(keys))
         threading.Thread(target=self._watchdog, daemon=True).start()
         try:
             if node.CLOCKED:
@@ -686,7 +686,7 @@ class NodeRunner:
         mono = time.monotonic_ns
         command = int(MessageType.COMMAND)
         nonce = self._nonce
-        in_key = self.node.input_key(self.keys)
+        in_key = self._in_key
         self.state = LifecycleState.ACTIVE
         while True:
             sample = sub.recv()
@@ -707,7 +707,7 @@ class NodeRunner:
         assert link is not None
         take, recv, mono = self._take, link.recv, time.monotonic_ns
         nonce, upstream, side = self._nonce, self._upstream, self._link_side
-        in_key = self.node.input_key(self.keys)
+        in_key = self._in_key
         self.state = LifecycleState.ACTIVE
         while True:
             data, sender = recv()
