@@ -1,18 +1,40 @@
 """The supervisor's clock: slots on an absolute grid, sleep then spin, missed slots skipped.
 
 Slot n starts at ``t0 + n·period`` (``time.monotonic_ns``). :meth:`Pacer.wait` sleeps until
-``spin`` before the next slot, then spins on the clock (yielding the GIL) to its start. A wake-up
-more than a whole period late skips the slots that have passed, as ros2_control's controller
-manager does, and reports how many: the grid never drifts, and a stall is counted, not hidden.
+``spin`` before the next slot, then spins on the clock to its start, releasing the GIL each
+turn (:func:`spin_yield`). A wake-up more than a whole period late skips the slots that have
+passed, as ros2_control's controller manager does, and reports how many: the grid never
+drifts, and a stall is counted, not hidden.
 """
 
 from __future__ import annotations
 
+import os
+import select
 import time
 from collections.abc import Callable
+from functools import partial
 from typing import NamedTuple
 
-__all__ = ["Pacer", "Slot"]
+__all__ = ["Pacer", "Slot", "spin_yield"]
+
+
+def spin_yield() -> Callable[[], None]:
+    """One turn of the spin for the calling thread: release the GIL, arm no timer.
+
+    A turn lets the process's other threads (the force reader, Zenoh's callbacks) take the GIL
+    while the clock spins. ``time.sleep(0)`` would do that too, but it arms a timer: on a
+    virtual machine programming one costs a trap to the hypervisor, ~18 µs a turn under
+    SCHED_FIFO and ~80 µs without (its 50 µs timer slack), so the clock woke half a turn late
+    on average. Under SCHED_FIFO or SCHED_RR a turn is ``sched_yield()`` (~0.7 µs), which also
+    lets a thread of the same priority run; otherwise it is a ``select()`` that waits for
+    nothing (~1 µs): ``sched_yield()`` of an ordinary thread on a busy core hands the core
+    over for a whole time slice (milliseconds).
+    """
+    rt = (getattr(os, "SCHED_FIFO", None), getattr(os, "SCHED_RR", None))
+    if hasattr(os, "sched_getscheduler") and os.sched_getscheduler(0) in rt:
+        return os.sched_yield
+    return partial(select.select, (), (), (), 0)
 
 
 class Slot(NamedTuple):
@@ -44,9 +66,21 @@ class Pacer:
         Spin (instead of sleeping) for this long before each slot (ns).
     clock, sleep
         The clock (ns) and sleep (s) functions; injectable for tests.
+    yield_
+        One turn of the spin; default :func:`spin_yield` for the thread that builds the pacer
+        (the one that waits on it).
     """
 
-    __slots__ = ("_clock", "_next", "_sleep", "period_ns", "skipped_total", "spin_ns", "t0_ns")
+    __slots__ = (
+        "_clock",
+        "_next",
+        "_sleep",
+        "_yield",
+        "period_ns",
+        "skipped_total",
+        "spin_ns",
+        "t0_ns",
+    )
 
     def __init__(
         self,
@@ -54,6 +88,7 @@ class Pacer:
         spin_ns: int = 300_000,
         clock: Callable[[], int] = time.monotonic_ns,
         sleep: Callable[[float], None] = time.sleep,
+        yield_: Callable[[], object] | None = None,
     ) -> None:
         if period_ns <= 0:
             raise ValueError(f"period must be positive, got {period_ns} ns")
@@ -63,6 +98,7 @@ class Pacer:
         self.spin_ns = int(spin_ns)
         self._clock = clock
         self._sleep = sleep
+        self._yield = spin_yield() if yield_ is None else yield_
         self.t0_ns = 0
         self._next = 0
         self.skipped_total = 0
@@ -82,7 +118,7 @@ class Pacer:
         n = self._next
         target = self.t0_ns + n * self.period_ns
         clock = self._clock
-        sleep = self._sleep
+        sleep, turn = self._sleep, self._yield
         spin = self.spin_ns
         now = clock()
         while now < target:
@@ -90,7 +126,7 @@ class Pacer:
             if rem > spin:
                 sleep((rem - spin) * 1e-9)
             else:
-                sleep(0)  # yield the GIL to the subscriber threads while spinning
+                turn()
             now = clock()
         skipped = 0
         behind = (now - target) // self.period_ns
