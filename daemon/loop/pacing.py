@@ -2,39 +2,62 @@
 
 Slot n starts at ``t0 + n·period`` (``time.monotonic_ns``). :meth:`Pacer.wait` sleeps until
 ``spin`` before the next slot, then spins on the clock to its start, releasing the GIL each
-turn (:func:`spin_yield`). A wake-up more than a whole period late skips the slots that have
-passed, as ros2_control's controller manager does, and reports how many: the grid never
-drifts, and a stall is counted, not hidden.
+turn (:func:`spin_yield`, which also makes an ordinary thread's sleeps end on time). A wake-up
+more than a whole period late skips the slots that have passed, as ros2_control's controller
+manager does, and reports how many: the grid never drifts, and a stall is counted, not hidden.
 """
 
 from __future__ import annotations
 
+import ctypes
 import os
-import select
+import sys
 import time
 from collections.abc import Callable
 from functools import partial
 from typing import NamedTuple
 
-__all__ = ["Pacer", "Slot", "spin_yield"]
+__all__ = ["Pacer", "Slot", "spin_yield", "timer_slack_ns"]
 
 
-def spin_yield() -> Callable[[], None]:
-    """One turn of the spin for the calling thread: release the GIL, arm no timer.
+_PR_SET_TIMERSLACK = 29
+_PR_GET_TIMERSLACK = 30
+
+
+def _prctl(option: int, arg: int = 0) -> int | None:
+    """Linux ``prctl(option, arg)`` for the calling thread; None where there is none."""
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        rc = int(libc.prctl(option, ctypes.c_ulong(arg), 0, 0, 0))
+    except (OSError, AttributeError):
+        return None
+    return None if rc < 0 else rc
+
+
+def timer_slack_ns() -> int | None:
+    """The calling thread's timer slack (ns): how late the kernel may end its sleeps."""
+    return _prctl(_PR_GET_TIMERSLACK)
+
+
+def spin_yield() -> Callable[[], object]:
+    """Make the calling thread's spin, and return one turn of it: each turn releases the GIL.
 
     A turn lets the process's other threads (the force reader, Zenoh's callbacks) take the GIL
-    while the clock spins. ``time.sleep(0)`` would do that too, but it arms a timer: on a
-    virtual machine programming one costs a trap to the hypervisor, ~18 µs a turn under
-    SCHED_FIFO and ~80 µs without (its 50 µs timer slack), so the clock woke half a turn late
-    on average. Under SCHED_FIFO or SCHED_RR a turn is ``sched_yield()`` (~0.7 µs), which also
-    lets a thread of the same priority run; otherwise it is a ``select()`` that waits for
-    nothing (~1 µs): ``sched_yield()`` of an ordinary thread on a busy core hands the core
-    over for a whole time slice (milliseconds).
+    while the clock spins. Under SCHED_FIFO or SCHED_RR a turn is ``sched_yield()`` (~0.7 µs;
+    it also lets a thread of the same priority run). An ordinary thread's turn is
+    ``time.sleep(0)``: it gives its core away each turn, which a busy spin would not, and the
+    fair scheduler pays that back at the thread's next wake-up (the force reader's); a busy
+    spin missed more deadlines with the bundled defaults. Its timer slack is set to 1 ns here
+    (Linux), or every sleep of the thread, each turn included, ends up to 50 µs late: a turn
+    cost ~80 µs with it, ~20 µs without (a timer armed is a trap to the hypervisor on a VM).
     """
     rt = (getattr(os, "SCHED_FIFO", None), getattr(os, "SCHED_RR", None))
     if hasattr(os, "sched_getscheduler") and os.sched_getscheduler(0) in rt:
         return os.sched_yield
-    return partial(select.select, (), (), (), 0)
+    _prctl(_PR_SET_TIMERSLACK, 1)
+    return partial(time.sleep, 0)
 
 
 class Slot(NamedTuple):

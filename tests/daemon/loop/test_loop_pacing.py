@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from daemon.loop.pacing import Pacer, spin_yield
+from daemon.loop.pacing import Pacer, spin_yield, timer_slack_ns
 
 
 class FakeClock:
@@ -69,10 +69,23 @@ def test_bad_arguments() -> None:
         Pacer(1000, -1)
 
 
-def test_an_ordinary_threads_spin_turn_releases_the_gil_without_giving_up_the_core() -> None:
-    turn = spin_yield()
+def test_an_ordinary_threads_turn_sleeps_and_its_sleeps_end_on_time() -> None:
+    seen: list[object] = []
+
+    def ordinary() -> None:
+        seen.append(timer_slack_ns())
+        seen.append(spin_yield())
+        seen.append(timer_slack_ns())
+
+    t = threading.Thread(target=ordinary)
+    t.start()
+    t.join()
+    before, turn, after = seen
     assert turn is not getattr(os, "sched_yield", None)  # that hands a busy core over
-    assert turn() is not None  # a select() that waited for nothing
+    assert callable(turn) and turn() is None  # time.sleep(0)
+    if sys.platform.startswith("linux"):
+        assert before == 50_000  # an ordinary thread's default: sleeps up to 50 µs late
+        assert after == 1
 
 
 def test_a_fifo_threads_spin_turn_is_sched_yield() -> None:
