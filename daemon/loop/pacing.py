@@ -53,9 +53,11 @@ def spin_yield() -> Callable[[], object]:
     (Linux), or every sleep of the thread, each turn included, ends up to 50 µs late: a turn
     cost ~80 µs with it, ~20 µs without (a timer armed is a trap to the hypervisor on a VM).
     """
-    rt = (getattr(os, "SCHED_FIFO", None), getattr(os, "SCHED_RR", None))
-    if hasattr(os, "sched_getscheduler") and os.sched_getscheduler(0) in rt:
-        return os.sched_yield
+    if hasattr(os, "sched_getscheduler"):
+        # the policy as the kernel reports it carries SCHED_RESET_ON_FORK where it was set
+        policy = os.sched_getscheduler(0) & ~getattr(os, "SCHED_RESET_ON_FORK", 0)
+        if policy in (os.SCHED_FIFO, os.SCHED_RR):
+            return os.sched_yield
     _prctl(_PR_SET_TIMERSLACK, 1)
     return partial(time.sleep, 0)
 

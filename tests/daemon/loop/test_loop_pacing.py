@@ -88,12 +88,14 @@ def test_an_ordinary_threads_turn_sleeps_and_its_sleeps_end_on_time() -> None:
         assert after == 1
 
 
-def test_a_fifo_threads_spin_turn_is_sched_yield() -> None:
+@pytest.mark.parametrize("reset_on_fork", [False, True], ids=["fifo", "fifo|reset_on_fork"])
+def test_a_fifo_threads_spin_turn_is_sched_yield(reset_on_fork: bool) -> None:
     seen: list[object] = []
+    policy = os.SCHED_FIFO | (getattr(os, "SCHED_RESET_ON_FORK", 0) if reset_on_fork else 0)
 
     def fifo() -> None:
         try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+            os.sched_setscheduler(0, policy, os.sched_param(1))
         except (AttributeError, OSError):
             seen.append(None)
             return
