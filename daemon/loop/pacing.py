@@ -2,63 +2,39 @@
 
 Slot n starts at ``t0 + n·period`` (``time.monotonic_ns``). :meth:`Pacer.wait` sleeps until
 ``spin`` before the next slot, then spins on the clock to its start, releasing the GIL each
-turn (:func:`spin_yield`, which also makes an ordinary thread's sleeps end on time). A wake-up
-more than a whole period late skips the slots that have passed, as ros2_control's controller
-manager does, and reports how many: the grid never drifts, and a stall is counted, not hidden.
+turn (:func:`spin_yield`). A wake-up more than a whole period late skips the slots that have
+passed, as ros2_control's controller manager does, and reports how many: the grid never
+drifts, and a stall is counted, not hidden.
 """
 
 from __future__ import annotations
 
-import ctypes
 import os
-import sys
 import time
 from collections.abc import Callable
 from functools import partial
 from typing import NamedTuple
 
-__all__ = ["Pacer", "Slot", "spin_yield", "timer_slack_ns"]
-
-
-_PR_SET_TIMERSLACK = 29
-_PR_GET_TIMERSLACK = 30
-
-
-def _prctl(option: int, arg: int = 0) -> int | None:
-    """Linux ``prctl(option, arg)`` for the calling thread; None where there is none."""
-    if not sys.platform.startswith("linux"):
-        return None
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        rc = int(libc.prctl(option, ctypes.c_ulong(arg), 0, 0, 0))
-    except (OSError, AttributeError):
-        return None
-    return None if rc < 0 else rc
-
-
-def timer_slack_ns() -> int | None:
-    """The calling thread's timer slack (ns): how late the kernel may end its sleeps."""
-    return _prctl(_PR_GET_TIMERSLACK)
+__all__ = ["Pacer", "Slot", "spin_yield"]
 
 
 def spin_yield() -> Callable[[], object]:
-    """Make the calling thread's spin, and return one turn of it: each turn releases the GIL.
+    """One turn of the calling thread's spin: each turn releases the GIL.
 
     A turn lets the process's other threads (the force reader, Zenoh's callbacks) take the GIL
     while the clock spins. Under SCHED_FIFO or SCHED_RR a turn is ``sched_yield()`` (~0.7 µs;
-    it also lets a thread of the same priority run). An ordinary thread's turn is
-    ``time.sleep(0)``: it gives its core away each turn, which a busy spin would not, and the
-    fair scheduler pays that back at the thread's next wake-up (the force reader's); a busy
-    spin missed more deadlines with the bundled defaults. Its timer slack is set to 1 ns here
-    (Linux), or every sleep of the thread, each turn included, ends up to 50 µs late: a turn
-    cost ~80 µs with it, ~20 µs without (a timer armed is a trap to the hypervisor on a VM).
+    it also lets a thread of the same priority run). ``time.sleep(0)`` arms a timer, a trap to
+    the hypervisor on a VM: ~18 µs a turn under SCHED_FIFO, so the clock woke half a turn late.
+    An ordinary thread's turn is still ``time.sleep(0)`` (~80 µs with its 50 µs timer slack):
+    it gives the core away each turn, and the two spins measured in its place with the bundled
+    defaults, a busy ``select()`` that waits for nothing and ``sleep(0)`` with a 1 ns timer
+    slack, woke sooner but missed more deadlines in most alternating runs (README, Timing).
     """
     if hasattr(os, "sched_getscheduler"):
         # the policy as the kernel reports it carries SCHED_RESET_ON_FORK where it was set
         policy = os.sched_getscheduler(0) & ~getattr(os, "SCHED_RESET_ON_FORK", 0)
         if policy in (os.SCHED_FIFO, os.SCHED_RR):
             return os.sched_yield
-    _prctl(_PR_SET_TIMERSLACK, 1)
     return partial(time.sleep, 0)
 
 

@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from daemon.loop.pacing import Pacer, spin_yield, timer_slack_ns
+from daemon.loop.pacing import Pacer, spin_yield
 
 
 class FakeClock:
@@ -69,23 +69,10 @@ def test_bad_arguments() -> None:
         Pacer(1000, -1)
 
 
-def test_an_ordinary_threads_turn_sleeps_and_its_sleeps_end_on_time() -> None:
-    seen: list[object] = []
-
-    def ordinary() -> None:
-        seen.append(timer_slack_ns())
-        seen.append(spin_yield())
-        seen.append(timer_slack_ns())
-
-    t = threading.Thread(target=ordinary)
-    t.start()
-    t.join()
-    before, turn, after = seen
+def test_an_ordinary_threads_turn_sleeps() -> None:
+    turn = spin_yield()  # pytest's thread is an ordinary one
     assert turn is not getattr(os, "sched_yield", None)  # that hands a busy core over
-    assert callable(turn) and turn() is None  # time.sleep(0)
-    if sys.platform.startswith("linux"):
-        assert before == 50_000  # an ordinary thread's default: sleeps up to 50 µs late
-        assert after == 1
+    assert callable(turn) and turn() is None  # time.sleep(0): the core given away a moment
 
 
 @pytest.mark.parametrize("reset_on_fork", [False, True], ids=["fifo", "fifo|reset_on_fork"])
