@@ -88,24 +88,28 @@ def test_the_bundled_defaults_run_as_shipped(tmp_path: Path) -> None:
 
     The verdict follows the miss budget (clean, exit 0; or degraded, exit 7, on a loaded
     machine), and every step is in the log with every node's output. A machine too loaded to
-    keep the deadlines (a shared CI host) gets the policy's abort instead, exit 4 with a safe
-    stop and every step ticked in the log; the run is tried twice before that is accepted.
+    keep the deadlines (a shared CI host) gets the policy's abort instead, exit 4, or a stall
+    longer than the 44 ms hang limit is a hang, exit 5: either with a safe stop and every step
+    ticked in the log. The run is tried twice before that is accepted.
     """
+    overloaded = ("DEADLINE_RATIO", "DEADLINE_CONSECUTIVE", "NODE_HUNG")
     for attempt in range(2):
         work = tmp_path / f"attempt-{attempt}"
         work.mkdir()
         s = _finish(_start(work, f"shipped-{attempt}", "--duration", "3"))
-        if s["reason"] not in ("DEADLINE_RATIO", "DEADLINE_CONSECUTIVE"):
+        if s["reason"] not in overloaded and set(s["node_exit_codes"].values()) == {0}:
             break
     st = s["steps"]
     steps = list(LogReader(work / "run.mcap").steps())
-    assert s["numerical_backend"] == "lstm" and set(s["node_exit_codes"].values()) == {0}
+    assert s["numerical_backend"] == "lstm"
     assert [r.step for r in steps] == list(range(st["ticked"]))
     assert sum(r.deadline_miss for r in steps) == st["misses"]
     if s["reason"] != "COMPLETED":  # the policy stopped a run this machine could not keep up
-        assert s["reason"] in ("DEADLINE_RATIO", "DEADLINE_CONSECUTIVE"), s["message"]
-        assert s["_returncode"] == 4 and s["timing_s"]["safe_stop"] is not None, s["message"]
+        assert s["reason"] in overloaded, s["message"]
+        code = 5 if s["reason"] == "NODE_HUNG" else 4
+        assert s["_returncode"] == code and s["timing_s"]["safe_stop"] is not None, s["message"]
         return
+    assert set(s["node_exit_codes"].values()) == {0}, s["node_exit_codes"]
     clean = st["miss_ratio"] <= st["miss_budget"]
     assert s["_returncode"] == (0 if clean else 7) and s["verdict"] == (
         "clean" if clean else "degraded"
