@@ -191,10 +191,10 @@ def bare_clock(cfg: RthsConfig, seconds: float) -> dict[str, Any]:
     from daemon.loop.rt import apply_rt, freeze_gc, thaw_gc
 
     period = round(cfg.tick_period * 1e9)
+    pacer = Pacer(period, round(cfg.loop.spin_us * 1e3))
     n = round(seconds / cfg.tick_period)
     late = np.empty(n)
     apply_rt(cfg.rt, "numerical")
-    pacer = Pacer(period, round(cfg.loop.spin_us * 1e3))  # after: its spin is the policy's
     freeze_gc(cfg.rt)
     skipped = 0
     try:

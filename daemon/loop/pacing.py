@@ -68,14 +68,15 @@ class Pacer:
     clock, sleep
         The clock (ns) and sleep (s) functions; injectable for tests.
     yield_
-        One turn of the spin; default :func:`spin_yield` for the thread that builds the pacer
-        (the one that waits on it).
+        One turn of the spin; default :func:`spin_yield` of the thread that calls
+        :meth:`start` (the one that waits), as its scheduling policy is then.
     """
 
     __slots__ = (
         "_clock",
         "_next",
         "_sleep",
+        "_turn",
         "_yield",
         "period_ns",
         "skipped_total",
@@ -99,13 +100,15 @@ class Pacer:
         self.spin_ns = int(spin_ns)
         self._clock = clock
         self._sleep = sleep
-        self._yield = spin_yield() if yield_ is None else yield_
+        self._yield = yield_
+        self._turn: Callable[[], object] = partial(time.sleep, 0)  # chosen again by start()
         self.t0_ns = 0
         self._next = 0
         self.skipped_total = 0
 
     def start(self, t0_ns: int | None = None) -> None:
-        """Put slot 0 at ``t0_ns`` (default: one period from now)."""
+        """Put slot 0 at ``t0_ns`` (default: one period from now); the spin is the caller's."""
+        self._turn = spin_yield() if self._yield is None else self._yield
         self.t0_ns = self._clock() + self.period_ns if t0_ns is None else int(t0_ns)
         self._next = 0
         self.skipped_total = 0
@@ -119,7 +122,7 @@ class Pacer:
         n = self._next
         target = self.t0_ns + n * self.period_ns
         clock = self._clock
-        sleep, turn = self._sleep, self._yield
+        sleep, turn = self._sleep, self._turn
         spin = self.spin_ns
         now = clock()
         while now < target:

@@ -131,3 +131,25 @@ def test_a_thread_takes_its_input_while_the_clock_spins(releases: bool) -> None:
         assert got[0] < slot.woke_ns - 500_000_000  # taken as it came, not at the spin's end
     else:
         assert got[0] >= slot.woke_ns  # the control: held until the spin ended
+
+
+def test_the_spin_is_the_policy_of_the_thread_that_starts_the_pacer() -> None:
+    """Built before the thread's RT settings (as a benchmark may), started after them."""
+    seen: list[object] = []
+    p = Pacer(2_000_000)  # built here, by an ordinary thread
+
+    def fifo() -> None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        except (AttributeError, OSError):
+            seen.append(None)
+            return
+        p.start()
+        seen.append(p._turn)
+
+    t = threading.Thread(target=fifo)
+    t.start()
+    t.join()
+    if seen[0] is None:
+        pytest.skip("SCHED_FIFO not permitted here")
+    assert seen[0] is os.sched_yield
