@@ -6,6 +6,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 
 import pytest
 
@@ -75,25 +76,35 @@ def test_an_ordinary_threads_turn_sleeps() -> None:
     assert callable(turn) and turn() is None  # time.sleep(0): the core given away a moment
 
 
-@pytest.mark.parametrize("reset_on_fork", [False, True], ids=["fifo", "fifo|reset_on_fork"])
-def test_a_fifo_threads_spin_turn_is_sched_yield(reset_on_fork: bool) -> None:
+def _in_a_fifo_thread(fn: Callable[[], object], policy: int | None = None) -> object:
+    """``fn()`` in a new thread under SCHED_FIFO (``policy``: with its flags); skip if refused.
+
+    Only that thread's policy changes: the test's own thread stays as it was.
+    """
     seen: list[object] = []
-    policy = os.SCHED_FIFO | (getattr(os, "SCHED_RESET_ON_FORK", 0) if reset_on_fork else 0)
+    refused: list[bool] = []
 
     def fifo() -> None:
         try:
-            os.sched_setscheduler(0, policy, os.sched_param(1))
+            os.sched_setscheduler(0, policy or os.SCHED_FIFO, os.sched_param(1))
         except (AttributeError, OSError):
-            seen.append(None)
+            refused.append(True)
             return
-        seen.append(spin_yield())  # this thread only: the test's thread stays as it was
+        seen.append(fn())
 
     t = threading.Thread(target=fifo)
     t.start()
     t.join()
-    if seen[0] is None:
+    if refused:
         pytest.skip("SCHED_FIFO not permitted here")
-    assert seen[0] is os.sched_yield
+    assert seen, "fn raised in the SCHED_FIFO thread"
+    return seen[0]
+
+
+@pytest.mark.parametrize("reset_on_fork", [False, True], ids=["fifo", "fifo|reset_on_fork"])
+def test_a_fifo_threads_spin_turn_is_sched_yield(reset_on_fork: bool) -> None:
+    policy = os.SCHED_FIFO | (getattr(os, "SCHED_RESET_ON_FORK", 0) if reset_on_fork else 0)
+    assert _in_a_fifo_thread(spin_yield, policy) is os.sched_yield
 
 
 @pytest.mark.parametrize("releases", [True, False], ids=["spin_yield", "a turn that holds it"])
@@ -135,21 +146,10 @@ def test_a_thread_takes_its_input_while_the_clock_spins(releases: bool) -> None:
 
 def test_the_spin_is_the_policy_of_the_thread_that_starts_the_pacer() -> None:
     """Built before the thread's RT settings (as a benchmark may), started after them."""
-    seen: list[object] = []
     p = Pacer(2_000_000)  # built here, by an ordinary thread
 
-    def fifo() -> None:
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
-        except (AttributeError, OSError):
-            seen.append(None)
-            return
+    def start() -> object:
         p.start()
-        seen.append(p._turn)
+        return p._turn
 
-    t = threading.Thread(target=fifo)
-    t.start()
-    t.join()
-    if seen[0] is None:
-        pytest.skip("SCHED_FIFO not permitted here")
-    assert seen[0] is os.sched_yield
+    assert _in_a_fifo_thread(start) is os.sched_yield
