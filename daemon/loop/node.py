@@ -804,8 +804,11 @@ class NodeRunner:
                 pub(enc(out, k))
             if rc is ReturnType.DEACTIVATE:
                 # the run's end: one more period for the last step's force to come back, then
-                # the rig starts its ramp at once (the supervisor's command comes later)
+                # the rig starts its ramp at once (the supervisor's command comes later). The
+                # loop takes no input from here: the ramp's outputs, steps past this one, are
+                # a stopped loop's (dropped), not inputs from the future (rejected)
                 pacer.wait()
+                self.state = LifecycleState.SAFE_STOPPING
                 cmd = self._command(CommandAction.SAFE_STOP, Reason.COMPLETED)
                 self._cmd_pub.put(self.encoder.encode(cmd, k + 1))
             self._after_step(k, rc, slot.woke_ns)
