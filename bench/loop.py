@@ -22,11 +22,10 @@ Before the runs, in the same invocation:
 
 Prints per run: steps, misses (late steps) and skipped slots, the step latency p50/p99/p99.9/max
 (µs: slot k's start → F_ss(k) at the numerical node, as the deadline judges it), the clock's
-wake-up lateness, each hop's median (from the log), and the machine's CPU time over the run,
-start-up included (``host``: busy and stolen shares of all cores, ``/proc/stat``; steal is time
-the hypervisor gave to another guest while a virtual CPU of this one wanted to run, the host's
-spells made visible); then the loop's p50 and p99 as a ratio to each floor, and the loop's p50
-against 2× the UDP floor plus the nodes' compute.
+wake-up lateness, each hop's median (from the log), and the machine's CPU time while the clock
+ran (``cpu``: busy and stolen shares of all cores, :mod:`daemon.loop.cpu`; steal is the
+hypervisor's, the host's spells made visible); then the loop's p50 and p99 as a ratio to each
+floor, and the loop's p50 against 2× the UDP floor plus the nodes' compute.
 
 ``--load N`` runs everything with N busy processes of normal priority beside it (started here,
 stopped at the end: a lab PC also runs a viewer, a compile, a backup). ``--live`` repeats the
@@ -62,8 +61,6 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-
-from _timing import cpu_times  # noqa: E402
 
 from daemon.config.root import RthsConfig, config_from_mapping, load_config  # noqa: E402
 from daemon.log.reader import LogReader  # noqa: E402
@@ -134,14 +131,7 @@ def one_run(cfg: RthsConfig, keep: Path | None, live: bool = False) -> dict[str,
                 stdout=subprocess.PIPE,
                 text=True,
             )
-        cpu0 = cpu_times()
         res = run_loop(cfg, record=tmp / "bench.mcap", live=view)
-        cpu1 = cpu_times()
-        host = (
-            {"busy_pct": None, "steal_pct": None}
-            if cpu0 is None or cpu1 is None
-            else cpu1.share_since(cpu0)
-        )
         s = summary(res)
         hops: dict[str, Any] = {}
         if res.record_path is not None and res.record_path.exists():
@@ -169,7 +159,7 @@ def one_run(cfg: RthsConfig, keep: Path | None, live: bool = False) -> dict[str,
             "hops_us": hops,
             "rt": s["rt"],
             "recorder": s["recorder"],
-            "host": host,
+            "cpu": s["cpu"],
             "live": None if client is None else {"url": res.live_url} | _viewer_counts(client),
         }
     finally:
@@ -238,12 +228,8 @@ def _line(r: dict[str, Any]) -> str:
         f"+ {r['skipped_slots']} skipped ({r['miss_ratio']:.3%})  latency µs p50 "
         f"{_fmt(lat['p50'])} p99 {_fmt(lat['p99'])} p99.9 {_fmt(lat['p99_9'])} max "
         f"{_fmt(lat['max'])}  wake p99 {_fmt(r['wake_late_us']['p99'])}  hops p50 {med}"
-        f"  steal {_pct(r['host']['steal_pct'])}"
+        f"  steal {'-' if r['cpu'] is None else format(r['cpu']['steal_pct'], '.1f') + ' %'}"
     )
-
-
-def _pct(v: float | None) -> str:
-    return "-" if v is None else f"{v:.1f} %"
 
 
 def busy(n: int) -> list[subprocess.Popen[bytes]]:

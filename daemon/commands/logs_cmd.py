@@ -152,6 +152,12 @@ def _print_summary(s: LogSummary) -> None:
     head.add_row("deadline misses", misses)
     if s.steps_with_missing:
         head.add_row("outputs", f"{s.steps_with_missing} step(s) lack a node's output (missing)")
+    if s.cpu is not None:
+        head.add_row(
+            "machine CPU",
+            f"{s.cpu['busy_pct']:g} % busy, {s.cpu['steal_pct']:g} % stolen by the hypervisor "
+            "(all cores, while the clock ran)",
+        )
     if s.ats:
         a = s.ats
         head.add_row(

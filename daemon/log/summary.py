@@ -155,6 +155,8 @@ class LogSummary:
     aborted: bool = True
     reason: str = ""
     truncation: Truncation | None = None
+    cpu: dict[str, float] | None = None
+    """The machine's busy and stolen CPU shares (%) while the clock ran, from the result."""
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready dict (the ``rths inspect --json`` output)."""
@@ -343,6 +345,7 @@ def summarize(reader: LogReader, progress: Callable[[int, int], None] | None = N
     summary.result = reader.result
     summary.rt = reader.metadata.get(META_RT, {})
     if summary.result is not None:
+        summary.cpu = _cpu(summary.result.get("cpu"))
         summary.reason = summary.result.get("reason", "")
         summary.verdict = _verdict(summary.result)
         summary.aborted = summary.verdict not in ("clean", "degraded")
@@ -356,3 +359,14 @@ def summarize(reader: LogReader, progress: Callable[[int, int], None] | None = N
         summary.verdict = "aborted"
         summary.reason = f"log has no result: the run did not finish its log{where}{last}"
     return summary
+
+
+def _cpu(text: str | None) -> dict[str, float] | None:
+    """The result's ``cpu`` entry (JSON text); None when absent or not the shares it names."""
+    if text is None:
+        return None
+    try:
+        d = json.loads(text)
+        return {"busy_pct": float(d["busy_pct"]), "steal_pct": float(d["steal_pct"])}
+    except (ValueError, TypeError, KeyError):
+        return None

@@ -402,4 +402,5 @@ def _result_meta(outcome: RunOutcome, codes: dict[str, int | None]) -> dict[str,
         "miss_ratio": outcome.miss_ratio,
         "miss_budget": outcome.miss_budget,
         "node_exit_codes": codes,
+        "cpu": None if outcome.cpu is None else outcome.cpu.as_dict(),
     }

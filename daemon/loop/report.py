@@ -14,7 +14,10 @@ from daemon.rig.report import endpoint_of, read_report
 if TYPE_CHECKING:
     from daemon.loop.launcher import RunResult
 
-__all__ = ["percentiles", "summary", "summary_table"]
+__all__ = ["STEAL_NOTABLE_PCT", "percentiles", "summary", "summary_table"]
+
+STEAL_NOTABLE_PCT = 2.0
+"""A steal share (%) the summary points out: on an idle virtual machine it stays near 0."""
 
 
 def percentiles(values: np.ndarray) -> dict[str, float | int | None]:
@@ -105,6 +108,7 @@ def summary(res: RunResult) -> dict[str, Any]:
         "peaks": dict(o.peaks),
         "ats": ats,
         "timing_s": {"startup": o.startup_s, "loop": o.wall_s, "safe_stop": o.safe_stop_s},
+        "cpu": None if o.cpu is None else o.cpu.as_dict(),
         "stop_mono_ns": o.stop_mono_ns,
         "rt": o.rt,
         "rejected": o.rejected,
@@ -157,6 +161,15 @@ def summary_table(s: dict[str, Any]) -> Table:
     )
     wl = s["wake_late_us"]
     t.add_row("clock lateness", f"p50 {_us(wl['p50'])}  p99 {_us(wl['p99'])}  max {_us(wl['max'])}")
+    cpu = s.get("cpu")
+    if cpu is not None:
+        text = (
+            f"{cpu['busy_pct']:g} % busy, {cpu['steal_pct']:g} % stolen by the hypervisor (all "
+            "cores, while the clock ran)"
+        )
+        if cpu["steal_pct"] >= STEAL_NOTABLE_PCT:
+            text = f"[yellow]{text}: misses may be the host's[/]"
+        t.add_row("machine CPU", text)
     pk = s["peaks"]
     if pk:
         t.add_row(

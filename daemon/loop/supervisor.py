@@ -43,6 +43,7 @@ import numpy as np
 
 from daemon.errors import ExitCode
 from daemon.log.live import publish_records
+from daemon.loop.cpu import CpuShare, cpu_times
 from daemon.loop.policy import MissPolicy
 from daemon.loop.rt import apply_rt, freeze_gc, thaw_gc
 from daemon.transport.session import open_session, set_runtime_env, zenoh_config
@@ -139,6 +140,8 @@ class RunOutcome:
     safe_stop_s: float | None = None
     stop_mono_ns: int | None = None
     """When the supervisor commanded the safe stop (``time.monotonic_ns()``)."""
+    cpu: CpuShare | None = None
+    """The machine's busy and stolen CPU shares while the clock ran (None: not known)."""
 
     @property
     def miss_ratio(self) -> float:
@@ -478,8 +481,11 @@ class Supervisor:
                 out.rt[SUPERVISOR].append(freeze_gc(cfg.rt).as_dict())
                 self._record_rt(out)
                 t_loop = time.monotonic()
+                cpu0 = cpu_times()
                 self._watch(cmd_pub, beat_pub, stop, out)
                 out.wall_s = time.monotonic() - t_loop
+                cpu1 = cpu_times()
+                out.cpu = None if cpu0 is None or cpu1 is None else cpu1.share_since(cpu0)
             finally:
                 for sub in outs:  # the safe stop's outputs are not steps of the run
                     sub.undeclare()

@@ -158,3 +158,28 @@ def test_a_directory_given_as_a_log_is_named_so(
         assert main(argv) == 2
         err = " ".join(capsys.readouterr().err.split())
         assert f"{tmp_path} is a directory, not a log file (.mcap)" in err
+
+
+def test_inspect_shows_the_machines_cpu_while_the_clock_ran(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "cpu.mcap"
+    rec = Recorder(path, run_id="cpu-run")
+    rec.start()
+    m0 = rec.mono0_ns
+    for k in range(5):
+        rec.add_step(
+            StepRecord(
+                step=k, t=k * 0.002, tick_ns=m0 + k * 2_000_000, deadline_miss=False,
+                held=False, consecutive_misses=0, f_ss_applied=1.0, lat_step_us=300.0,
+            )
+        )  # fmt: skip
+    rec.finish({"reason": "COMPLETED", "cpu": {"busy_pct": 61.5, "steal_pct": 28.7}})
+    assert main(["inspect", str(path), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["cpu"] == {"busy_pct": 61.5, "steal_pct": 28.7}
+    assert main(["inspect", str(path)]) == 0
+    out = " ".join(capsys.readouterr().out.split())
+    assert "machine CPU" in out and "28.7 % stolen by the hypervisor" in out
+    # a log written before the figure was recorded has none, and says nothing of it
+    assert main(["inspect", str(_log(tmp_path / "old.mcap")), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["cpu"] is None

@@ -26,6 +26,7 @@ from daemon.config.root import RthsConfig, config_from_mapping
 from daemon.log.reader import LogReader
 from daemon.loop.chain import recorded_decisions, run_chain
 from daemon.loop.launcher import run_loop
+from daemon.loop.report import summary
 from daemon.loop.steps import LstmBackend, PhysicsBackend
 from daemon.transport.session import resolve_listen
 from messages.records import ATTACH_CONFIG, ATTACH_MANIFEST, META_RESULT, META_RT
@@ -109,6 +110,10 @@ def test_a_clean_run_is_recorded_and_replays_exactly(tmp_path: Path) -> None:
     list(r.steps())  # a full pass reads the summary's metadata
     assert r.metadata[META_RESULT]["reason"] == "COMPLETED"
     assert any(k.startswith("numerical.") for k in r.metadata[META_RT])
+    # the machine's CPU while the clock ran: the run kept it busy, and says how much was stolen
+    assert o.cpu is not None and 0.0 < o.cpu.busy_pct <= 100.0 and o.cpu.steal_pct >= 0.0
+    assert json.loads(r.metadata[META_RESULT]["cpu"]) == o.cpu.as_dict()
+    assert summary(res)["cpu"] == o.cpu.as_dict()
 
 
 def test_startup_is_refused_until_every_node_is_up(tmp_path: Path) -> None:
