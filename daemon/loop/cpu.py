@@ -12,9 +12,13 @@ from __future__ import annotations
 from pathlib import Path
 from typing import NamedTuple
 
-__all__ = ["PROC_STAT", "CpuShare", "CpuTimes", "cpu_times", "parse_cpu_line"]
+__all__ = ["PROC_STAT", "STEAL_NOTABLE_PCT", "CpuShare", "CpuTimes", "cpu_times", "parse_cpu_line"]
 
 PROC_STAT = Path("/proc/stat")
+
+STEAL_NOTABLE_PCT = 2.0
+"""A steal share (%) worth pointing out: on a virtual machine with host cores to itself it
+stays near 0."""
 
 
 class CpuShare(NamedTuple):

@@ -8,16 +8,14 @@ import numpy as np
 from rich.markup import escape
 from rich.table import Table
 
+from daemon.loop.cpu import STEAL_NOTABLE_PCT
 from daemon.loop.supervisor import verdict
 from daemon.rig.report import endpoint_of, read_report
 
 if TYPE_CHECKING:
     from daemon.loop.launcher import RunResult
 
-__all__ = ["STEAL_NOTABLE_PCT", "percentiles", "summary", "summary_table"]
-
-STEAL_NOTABLE_PCT = 2.0
-"""A steal share (%) the summary points out: on an idle virtual machine it stays near 0."""
+__all__ = ["percentiles", "summary", "summary_table"]
 
 
 def percentiles(values: np.ndarray) -> dict[str, float | int | None]:

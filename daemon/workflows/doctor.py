@@ -362,6 +362,7 @@ def _us(v: float) -> str:
 def check_timer(cfg: RthsConfig | None, n: int = 500) -> Check:
     """Lateness of the supervisor's own wake-ups (:class:`daemon.loop.pacing.Pacer`: sleep,
     then spin the last ``loop.spin_us``) at the loop's period, over ``n`` ticks."""
+    from daemon.loop.cpu import STEAL_NOTABLE_PCT, cpu_times
     from daemon.loop.pacing import Pacer
 
     period = cfg.tick_period if cfg is not None else 0.002
@@ -369,11 +370,15 @@ def check_timer(cfg: RthsConfig | None, n: int = 500) -> Check:
     pacer = Pacer(round(period * 1e9), round(spin_us * 1e3))
     late = np.empty(n)
     skipped = 0
+    cpu0 = cpu_times()
     pacer.start()
     for i in range(n):
         slot = pacer.wait()
         late[i] = slot.late_ns / 1e3
         skipped += slot.skipped
+    cpu1 = cpu_times()
+    share = None if cpu0 is None or cpu1 is None else cpu1.share_since(cpu0)
+    steal = None if share is None else share.steal_pct
     p50, p99 = (float(v) for v in np.percentile(late, [50, 99]))
     worst = float(late.max())
     data = {
@@ -384,12 +389,19 @@ def check_timer(cfg: RthsConfig | None, n: int = 500) -> Check:
         "late_p99_us": p99,
         "max_us": worst,
         "skipped_slots": skipped,
+        "steal_pct": steal,
     }
     text = (
         f"wake-up lateness at {1 / period:g} Hz (sleep, then spin {spin_us:g} µs): p50 "
         f"{_us(p50)}, p99 {_us(p99)}, max {_us(worst)} over {n} ticks"
         + (f"; {skipped} slot(s) skipped (woke over a period late)" if skipped else "")
+        + (f"; {steal:g} % of the CPU time stolen by the hypervisor" if steal else "")
     )
+    if steal is not None and steal >= STEAL_NOTABLE_PCT:
+        return Check(
+            "timer", "warn", f"{text}: the virtual machine's host ran something else while it "
+            "wanted to run; give it dedicated host cores (deploy/README.md)", data
+        )  # fmt: skip
     if p99 > 0.25 * period * 1e6 or skipped:
         return Check(
             "timer", "warn", f"{text}: over a quarter of the period at p99 (busy machine, "

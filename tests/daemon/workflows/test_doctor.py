@@ -10,6 +10,7 @@ import resource
 import shutil
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -189,3 +190,23 @@ def test_timer_line_prints_the_percentiles_it_measured() -> None:
     assert [_us(v) for v in (0.418, 12.34, 397.4, 1948.2)] == [
         "0.42 µs", "12.3 µs", "397 µs", "1,948 µs"
     ]  # fmt: skip
+
+
+def test_timer_check_says_what_the_hypervisor_stole(monkeypatch: pytest.MonkeyPatch) -> None:
+    import daemon.loop.cpu as cpu
+    from daemon.workflows.doctor import check_timer
+
+    def readings(steal: int) -> Callable[[], cpu.CpuTimes]:
+        seq = iter([cpu.CpuTimes(10_000, 5_000, 0), cpu.CpuTimes(11_000, 5_500, steal)])
+        return lambda: next(seq)
+
+    monkeypatch.setattr(cpu, "cpu_times", readings(100))  # 100 of 1 000 ticks stolen
+    c = check_timer(None, n=20)
+    assert c.data["steal_pct"] == 10.0 and c.status == "warn"
+    assert "10 % of the CPU time stolen by the hypervisor" in c.detail
+    assert "dedicated host cores" in c.detail
+    monkeypatch.setattr(cpu, "cpu_times", readings(0))
+    c = check_timer(None, n=20)
+    assert c.data["steal_pct"] == 0.0 and "stolen" not in c.detail
+    monkeypatch.setattr(cpu, "cpu_times", lambda: None)  # no /proc/stat: nothing said
+    assert check_timer(None, n=20).data["steal_pct"] is None
