@@ -9,7 +9,10 @@ and every node's output reaches the supervisor on the side. The supervisor
    RigOutput(k), and NumericalOutput(k+1), which says whether step k's force made its deadline
    — or once each missing one is known lost (its node's output of a later step came: a
    publisher's messages arrive in order), or after the node's silence outlasted the hang limit
-   (at most 250 ms); what never came is named in the record. Every output that came,
+   (a node silent that long is hung: a fault), or, once the clock has sent its last step, at
+   most 250 ms (the safe stop can reach a node before its last outputs); what never came is
+   named in the record. A node behind the clock but alive is waited for, so a stalled machine
+   still records every step as it was taken, and the run replays exactly. Every output that came,
    on time or late, is in the step's :class:`~messages.records.StepRecord`. Silence is judged
    only while the supervisor itself runs on time (after a wake-up 5 ms late, not for 20 ms);
 3. enforces the deadline policy on the verdicts (:class:`~daemon.loop.policy.MissPolicy`:
@@ -84,7 +87,7 @@ _WAKE_NS = round(_WAKE_S * 1e9)
 _AHEAD = 2
 """Steps an output may be ahead of the latest NumericalOutput seen (-)."""
 _HORIZON_MAX_NS = 250_000_000
-"""The longest a step's record waits for an output of a silent node (ns)."""
+"""The longest a step's record waits for an output once the clock has sent its last step (ns)."""
 _STALE_NS = 5_000_000
 """A main-thread wake this much later than planned (ns) means the supervisor itself was not
 running: what it has received may lag what was sent."""
@@ -196,9 +199,10 @@ class _RunState:
         self.deadline_ns = round(cfg.deadline * 1e9)
         self.hang_ns = cfg.loop.hang_limit * self.period_ns
         self.horizon_ns = min(self.hang_ns, _HORIZON_MAX_NS)
-        """How long a step's record waits for an output of a silent node (ns), counted only
-        while the supervisor runs on time (a rig's last output may never come: its safe stop
-        can reach it first)."""
+        """How long a step's record waits for an output once the clock has sent its last step
+        (ns): a node's last outputs may never come, its safe stop can reach it first. Before
+        that, a record waits up to the hang limit (``hang_ns``). Either is counted only while
+        the supervisor runs on time."""
         window = max(1, round(cfg.loop.ratio_window_s / cfg.tick_period))
         self.policy = MissPolicy(cfg.loop.abort_consecutive, cfg.loop.abort_ratio, window)
         self.latency_us = np.full(n, np.nan)
@@ -676,6 +680,9 @@ class Supervisor:
         """
         reason: Reason | None = None
         store, seen = self._store, self._seen
+        # the clock's outputs always come while it runs, and the others' follow theirs: until
+        # its last step is in, a missing output is late, and is waited for up to the hang limit
+        wait_ns = run.horizon_ns if seen[NUMERICAL] >= run.n - 1 else run.hang_ns
         while run.next < run.n:
             j = run.next
             num = store[NUMERICAL].get(j)
@@ -689,9 +696,7 @@ class Supervisor:
                 and (last or j + 1 in store[NUMERICAL] or seen[NUMERICAL] > j + 1)
             )
             if not (
-                ready
-                or force
-                or (now is not None and now > self._reference_ns(run, j) + run.horizon_ns)
+                ready or force or (now is not None and now > self._reference_ns(run, j) + wait_ns)
             ):
                 break
             verdict = self._close(run, j)  # always: the step is recorded whatever came first

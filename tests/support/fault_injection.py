@@ -132,10 +132,11 @@ def _first_float(msg: Message) -> str:
 
 
 PAST_STEPS = 200
-"""How far behind the receiver a ``past_step`` payload is: beyond the supervisor's longest wait
-for a step's outputs (250 ms = 125 steps at 500 Hz), so the step is closed even when a loaded
-machine has the rig several steps behind the clock (a payload of a step still open would be a
-well-formed output of this run, indistinguishable from the real one without access control)."""
+"""How far behind the receiver a ``past_step`` payload is (400 ms at 500 Hz): the supervisor keeps
+a step open while a node's output of it is still to come, so the step is closed unless a node
+is that far behind the clock, even when a loaded machine has the rig several steps behind (a
+payload of a step still open would be a well-formed output of this run, indistinguishable from
+the real one without access control)."""
 
 
 def malformed_payload(

@@ -187,9 +187,10 @@ def test_a_node_held_up_has_its_late_outputs_recorded(
     """The rig stopped for 10 ms, ten times: those steps miss, and their outputs, late, are all
     in the log and in the CSV export; the run equals its offline replay.
 
-    A loaded shared VM can stall a process beyond the 250 ms hang limit as well: the steps it
-    held are recorded without the outputs that came after (named in their records, counted in
-    the summary), and such a run's replay takes the supervisor's guess of the held force.
+    A loaded shared VM can stall the whole machine beyond the 250 ms hang limit as well (the
+    clock with it, so no node is judged hung): the steps it held are recorded without the
+    outputs that came after (named in their records, counted in the summary), and such a run's
+    replay takes the supervisor's guess of the held force.
     """
     proc = _start(tmp_path, "held-1", "-c", str(_physics(tmp_path, duration_s=4.0)))
     _wait_stepping(tmp_path, proc)
