@@ -109,5 +109,6 @@ def test_a_hung_supervisor_makes_the_nodes_stop_the_rig(tmp_path: Path) -> None:
     _check(res)
     assert res.detected_by in ("controller", "rig")
     # the clock counts the silence from the supervisor's last beat, up to 10 ms (5 steps) before
-    # the signal
-    assert res.detection_steps is not None and HANG - 2 - 5 <= res.detection_steps < HANG + 250
+    # the signal, and as much again when a loaded host held the beat back (a CI run's clock
+    # stopped the rig 142 steps after the signal: the last beat had come 16 ms before it)
+    assert res.detection_steps is not None and HANG - 2 - 10 <= res.detection_steps < HANG + 250

@@ -30,6 +30,9 @@ from tests.support.fault_injection import RunWatch, fault_config, node_pids
 pytestmark = pytest.mark.zenoh
 
 ROOT = Path(__file__).resolve().parents[3]
+DURATION_S = 8.0
+N = 4000
+"""Steps of each run (DURATION_S at 500 Hz)."""
 RTHS = (sys.executable, "-m", "daemon.cli")
 
 
@@ -53,10 +56,16 @@ def test_two_benches_on_one_network_do_not_cross(
         runs = {"a": "bench-a-0001", "b": "bench-b-0001"}
         cfgs = {}
         for name, rid in runs.items():
-            # 3 s: the 1 s flood (from step 200, stopped at step 1200 if it started late) ends
-            # well before the run, so a loaded machine still takes every forced message while
-            # the clock runs
-            data = fault_config(3.0, 100_000, zenoh={"routers": [router_ep]})
+            # 8 s: on a loaded machine one run's start can lag the other's by seconds, and the
+            # 1 s flood (from step 200 of both, stopped 0.6 s before A's end if it started
+            # late) must still find both stepping and end before A does, so that A's clock
+            # takes every forced message while it runs
+            data = fault_config(
+                DURATION_S,
+                100_000,
+                zenoh={"routers": [router_ep]},
+                bridge={"kind": "simply_supported", "approach_length": 300.0},  # the route: 9 s
+            )
             cfg = config_from_mapping(data)
             cfgs[name] = cfg
             path = tmp_path / f"{name}.json"
@@ -108,7 +117,7 @@ def test_two_benches_on_one_network_do_not_cross(
         t0 = nxt = time.monotonic()
         # for 1 s, and only while A steps with 0.6 s to go: A's clock counts what reaches it
         # while it runs, and a loaded machine can start the flood late
-        while (now := time.monotonic()) - t0 < 1.0 and (k := wa.step("out/numerical")) < 1200:
+        while (now := time.monotonic()) - t0 < 1.0 and (k := wa.step("out/numerical")) < N - 300:
             if now < nxt:  # paced on absolute times, catching up
                 time.sleep(nxt - now)
             nxt += 1 / 600
@@ -130,7 +139,7 @@ def test_two_benches_on_one_network_do_not_cross(
     for name, (out, err) in outs.items():
         s = json.loads(out)
         assert procs[name].returncode == 0 and s["clean"], (name, s["message"], err[-800:])
-        assert s["steps"]["ticked"] == s["steps"]["planned"] == 1500
+        assert s["steps"]["ticked"] == s["steps"]["planned"] == N
     assert rate > 500 and sent >= 200, (rate, sent)
     # the wide observer saw both runs, each under its own tag only, and nothing foreign on A
     assert seen["a"] == {run_tag(runs["a"])} and seen["b"] == {run_tag(runs["b"])}
@@ -148,4 +157,4 @@ def test_two_benches_on_one_network_do_not_cross(
     assert f"rejected input: {RejectReason.WRONG_RUN.name}" in log_a
     # and neither run was touched: each equals its offline replay
     for name in runs:
-        assert replays_exactly(cfgs[name], tmp_path / f"{name}.mcap") == 1500
+        assert replays_exactly(cfgs[name], tmp_path / f"{name}.mcap") == N

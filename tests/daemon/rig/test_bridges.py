@@ -143,29 +143,41 @@ def _start_emulator_process(watchdog_ms: float) -> tuple[subprocess.Popen[str], 
 def test_emulator_killed_mid_run_safe_stop_and_every_step_in_the_mcap(
     numerical: PhysicsBackend, bridge_config: Any, tmp_path: Path
 ) -> None:
-    proc, port = _start_emulator_process(watchdog_ms=1000.0)
-    try:
-        cfg = bridge_config("udp", port, reply_timeout_ms=1.0, loop={"safe_stop_ramp_s": 0.05})
-        killed: list[int] = []
+    from daemon.log.reader import LogReader
 
-        def kill() -> None:
-            time.sleep(0.6)
-            killed.append(time.monotonic_ns())
-            proc.send_signal(signal.SIGKILL)
-
-        threading.Thread(target=kill, daemon=True).start()
-        path = tmp_path / "killed.mcap"
-        rec = Recorder(path, run_id="rig-kill-test")
-        rec.start()
+    def killed_run(path: Path) -> tuple[Any, Any, list[int]]:
+        proc, port = _start_emulator_process(watchdog_ms=1000.0)
         try:
-            res = run_chain(cfg, 2000, numerical=numerical, rate_hz=500.0, recorder=rec)
+            cfg = bridge_config("udp", port, reply_timeout_ms=1.0, loop={"safe_stop_ramp_s": 0.05})
+            killed: list[int] = []
+
+            def kill() -> None:
+                time.sleep(0.6)
+                killed.append(time.monotonic_ns())
+                proc.send_signal(signal.SIGKILL)
+
+            threading.Thread(target=kill, daemon=True).start()
+            rec = Recorder(path, run_id="rig-kill-test")
+            rec.start()
+            try:
+                res = run_chain(cfg, 2000, numerical=numerical, rate_hz=500.0, recorder=rec)
+            finally:
+                rec.finish({"outcome": "test"})
         finally:
-            rec.finish({"outcome": "test"})
-    finally:
-        proc.kill()
-        proc.wait()
+            proc.kill()
+            proc.wait()
+        return cfg, res, killed
+
+    # a loaded host can starve the emulator for the watchdog's 10 ms before the kill (a CI run
+    # tripped so, with no kill yet): such a run is not this case, and is run again
+    for attempt in range(3):
+        path = tmp_path / f"killed-{attempt}.mcap"
+        cfg, res, killed = killed_run(path)
+        k = res.fault_step
+        ticks = {s.step: s.tick_ns for s in LogReader(path).steps()}
+        if killed and k is not None and ticks.get(k, 0) > killed[0]:
+            break
     assert res.outcome == "tripped" and killed
-    k = res.fault_step
     assert k is not None
     trip = [e for e in res.events if e.reason is Reason.RIG_WATCHDOG]
     assert len(trip) == 1 and trip[0].step == k
@@ -175,11 +187,8 @@ def test_emulator_killed_mid_run_safe_stop_and_every_step_in_the_mcap(
     # emulator answered most steps)
     assert res.fresh[k - n_wd] and not res.fresh[k - n_wd + 1 : k + 1].any()
     assert (~res.fresh[: k - n_wd + 1]).sum() <= 0.2 * k
-    from daemon.log.reader import LogReader
-
     # detection time: from the kill to the end of the trip step (its tick + the reply timeout)
-    tick = {s.step: s.tick_ns for s in LogReader(path).steps()}
-    detect_ms = (tick[k] - killed[0]) / 1e6 + 1.0
+    detect_ms = (ticks[k] - killed[0]) / 1e6 + 1.0
     print(f"emulator killed: watchdog trip {detect_ms:.1f} ms later, at step {k}")
     assert 0.0 < detect_ms <= 50.0  # the kill tripped it, within 50 ms (25 steps)
     # the ramp went on without answers, then the confirmation window, unconfirmed
