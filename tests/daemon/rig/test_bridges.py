@@ -140,44 +140,55 @@ def _start_emulator_process(watchdog_ms: float) -> tuple[subprocess.Popen[str], 
     return proc, int(m.group(1))
 
 
-def test_emulator_killed_mid_run_safe_stop_and_every_step_in_the_mcap(
-    numerical: PhysicsBackend, bridge_config: Any, tmp_path: Path
-) -> None:
+def _signalled_run(
+    sig: signal.Signals, numerical: PhysicsBackend, bridge_config: Any, tmp_path: Path
+) -> tuple[Any, Any, int, Path]:
+    """A 2000-step chain on an emulator process that gets ``sig`` 0.6 s in, until it trips.
+
+    Returns ``(cfg, result, signal ns, log path)``. A loaded host can starve the emulator for
+    the watchdog's 10 ms before the signal (a CI run tripped so, with none sent yet): such a
+    run is not the case, and is run again, at most three times in all.
+    """
     from daemon.log.reader import LogReader
 
-    def killed_run(path: Path) -> tuple[Any, Any, list[int]]:
+    for attempt in range(3):
         proc, port = _start_emulator_process(watchdog_ms=1000.0)
         try:
             cfg = bridge_config("udp", port, reply_timeout_ms=1.0, loop={"safe_stop_ramp_s": 0.05})
-            killed: list[int] = []
+            sent: list[int] = []
 
-            def kill() -> None:
+            def send(proc: subprocess.Popen[str], sent: list[int]) -> None:
                 time.sleep(0.6)
-                killed.append(time.monotonic_ns())
-                proc.send_signal(signal.SIGKILL)
+                sent.append(time.monotonic_ns())
+                proc.send_signal(sig)  # a no-op once the attempt's process is reaped
 
-            threading.Thread(target=kill, daemon=True).start()
-            rec = Recorder(path, run_id="rig-kill-test")
+            threading.Thread(target=send, args=(proc, sent), daemon=True).start()
+            path = tmp_path / f"{sig.name}-{attempt}.mcap"
+            rec = Recorder(path, run_id=f"rig-{sig.name.lower()}-test")
             rec.start()
             try:
                 res = run_chain(cfg, 2000, numerical=numerical, rate_hz=500.0, recorder=rec)
             finally:
                 rec.finish({"outcome": "test"})
         finally:
+            proc.send_signal(signal.SIGCONT)
             proc.kill()
             proc.wait()
-        return cfg, res, killed
-
-    # a loaded host can starve the emulator for the watchdog's 10 ms before the kill (a CI run
-    # tripped so, with no kill yet): such a run is not this case, and is run again
-    for attempt in range(3):
-        path = tmp_path / f"killed-{attempt}.mcap"
-        cfg, res, killed = killed_run(path)
         k = res.fault_step
         ticks = {s.step: s.tick_ns for s in LogReader(path).steps()}
-        if killed and k is not None and ticks.get(k, 0) > killed[0]:
+        if sent and k is not None and ticks.get(k, 0) > sent[0]:
             break
-    assert res.outcome == "tripped" and killed
+    assert res.outcome == "tripped" and sent
+    return cfg, res, sent[0], path
+
+
+def test_emulator_killed_mid_run_safe_stop_and_every_step_in_the_mcap(
+    numerical: PhysicsBackend, bridge_config: Any, tmp_path: Path
+) -> None:
+    from daemon.log.reader import LogReader
+
+    cfg, res, killed_ns, path = _signalled_run(signal.SIGKILL, numerical, bridge_config, tmp_path)
+    k = res.fault_step
     assert k is not None
     trip = [e for e in res.events if e.reason is Reason.RIG_WATCHDOG]
     assert len(trip) == 1 and trip[0].step == k
@@ -188,7 +199,8 @@ def test_emulator_killed_mid_run_safe_stop_and_every_step_in_the_mcap(
     assert res.fresh[k - n_wd] and not res.fresh[k - n_wd + 1 : k + 1].any()
     assert (~res.fresh[: k - n_wd + 1]).sum() <= 0.2 * k
     # detection time: from the kill to the end of the trip step (its tick + the reply timeout)
-    detect_ms = (ticks[k] - killed[0]) / 1e6 + 1.0
+    ticks = {s.step: s.tick_ns for s in LogReader(path).steps()}
+    detect_ms = (ticks[k] - killed_ns) / 1e6 + 1.0
     print(f"emulator killed: watchdog trip {detect_ms:.1f} ms later, at step {k}")
     assert 0.0 < detect_ms <= 50.0  # the kill tripped it, within 50 ms (25 steps)
     # the ramp went on without answers, then the confirmation window, unconfirmed
@@ -206,37 +218,15 @@ def test_emulator_killed_mid_run_safe_stop_and_every_step_in_the_mcap(
 def test_emulator_stopped_mid_run_gives_safe_stop_unconfirmed_not_done(
     numerical: PhysicsBackend, bridge_config: Any, tmp_path: Path
 ) -> None:
-    proc, port = _start_emulator_process(watchdog_ms=1000.0)
-    try:
-        cfg = bridge_config("udp", port, reply_timeout_ms=1.0, loop={"safe_stop_ramp_s": 0.05})
-        stopped: list[int] = []
+    from daemon.log.reader import LogReader
 
-        def stop() -> None:
-            time.sleep(0.6)
-            stopped.append(time.monotonic_ns())
-            proc.send_signal(signal.SIGSTOP)
-
-        threading.Thread(target=stop, daemon=True).start()
-        path = tmp_path / "stopped.mcap"
-        rec = Recorder(path, run_id="rig-stop-test")
-        rec.start()
-        try:
-            res = run_chain(cfg, 2000, numerical=numerical, rate_hz=500.0, recorder=rec)
-        finally:
-            rec.finish({"outcome": "test"})
-    finally:
-        proc.send_signal(signal.SIGCONT)
-        proc.kill()
-        proc.wait()
-    assert res.outcome == "tripped" and stopped
+    _, res, _, path = _signalled_run(signal.SIGSTOP, numerical, bridge_config, tmp_path)
     reasons = [e.reason for e in res.events]
     assert Reason.RIG_WATCHDOG in reasons and Reason.SAFE_STOP_UNCONFIRMED in reasons
     assert Reason.SAFE_STOP_CONFIRMED not in reasons
     (ev,) = [e for e in res.events if e.reason is Reason.SAFE_STOP_UNCONFIRMED]
     assert ev.severity.name == "FAULT" and "safe stop unconfirmed" in ev.message
     assert "mm" in ev.message  # the last measured state
-    from daemon.log.reader import LogReader
-
     logged = [e for e in LogReader(path).events() if e.reason == "SAFE_STOP_UNCONFIRMED"]
     assert len(logged) == 1 and "safe stop unconfirmed" in logged[0].message
 
