@@ -146,8 +146,9 @@ def _signalled_run(
     """A 2000-step chain on an emulator process that gets ``sig`` 0.6 s in, until it trips.
 
     Returns ``(cfg, result, signal ns, log path)``. A loaded host can starve the emulator for
-    the watchdog's 10 ms before the signal (a CI run tripped so, with none sent yet): such a
-    run is not the case, and is run again, at most three times in all.
+    the watchdog's 10 ms before the signal (a CI run tripped so, with none sent yet), or begin
+    the streak of missed replies that the signal then ends in a trip: such a run is not the
+    case, and is run again, at most three times in all.
     """
     from daemon.log.reader import LogReader
 
@@ -176,7 +177,12 @@ def _signalled_run(
             proc.wait()
         k = res.fault_step
         ticks = {s.step: s.tick_ns for s in LogReader(path).steps()}
-        if sent and k is not None and ticks.get(k, 0) > sent[0]:
+        if not sent or k is None or k not in ticks:
+            continue
+        fresh = np.flatnonzero(res.fresh[:k])
+        start = int(fresh[-1]) + 1 if fresh.size else 0  # the streak's first missed reply
+        # that step's exchange may have been in flight when the signal came: a period before
+        if ticks[start] + 2_000_000 >= sent[0]:
             break
     assert res.outcome == "tripped" and sent
     return cfg, res, sent[0], path
