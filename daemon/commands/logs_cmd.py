@@ -20,6 +20,7 @@ from daemon.commands.options import JsonOption
 from daemon.log.reader import LogReader
 from daemon.log.recover import recover
 from daemon.log.summary import LogSummary, summarize
+from daemon.loop.cpu import describe
 
 __all__ = ["LogArg", "progress_bar", "quiet_reader", "register", "rt_lines"]
 
@@ -153,11 +154,7 @@ def _print_summary(s: LogSummary) -> None:
     if s.steps_with_missing:
         head.add_row("outputs", f"{s.steps_with_missing} step(s) lack a node's output (missing)")
     if s.cpu is not None:
-        head.add_row(
-            "machine CPU",
-            f"{s.cpu['busy_pct']:g} % busy, {s.cpu['steal_pct']:g} % stolen by the hypervisor "
-            "(all cores, while the clock ran)",
-        )
+        head.add_row("machine CPU", describe(s.cpu["busy_pct"], s.cpu["steal_pct"]))
     if s.ats:
         a = s.ats
         head.add_row(

@@ -12,7 +12,16 @@ from __future__ import annotations
 from pathlib import Path
 from typing import NamedTuple
 
-__all__ = ["PROC_STAT", "STEAL_NOTABLE_PCT", "CpuShare", "CpuTimes", "cpu_times", "parse_cpu_line"]
+__all__ = [
+    "PROC_STAT",
+    "STEAL_NOTABLE_PCT",
+    "CpuShare",
+    "CpuTimes",
+    "cpu_times",
+    "describe",
+    "parse_cpu_line",
+    "share_between",
+]
 
 PROC_STAT = Path("/proc/stat")
 
@@ -78,3 +87,16 @@ def cpu_times(stat: Path = PROC_STAT) -> CpuTimes | None:
             return parse_cpu_line(f.readline())
     except (OSError, UnicodeDecodeError):
         return None
+
+
+def share_between(before: CpuTimes | None, after: CpuTimes | None) -> CpuShare | None:
+    """The shares between two readings; None if either could not be read or no tick passed."""
+    return None if before is None or after is None else after.share_since(before)
+
+
+def describe(busy_pct: float, steal_pct: float) -> str:
+    """The shares as the run summary and ``rths inspect`` print them."""
+    return (
+        f"{busy_pct:g} % busy, {steal_pct:g} % stolen by the hypervisor (all cores, while the "
+        "clock ran)"
+    )

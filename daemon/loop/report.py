@@ -8,7 +8,7 @@ import numpy as np
 from rich.markup import escape
 from rich.table import Table
 
-from daemon.loop.cpu import STEAL_NOTABLE_PCT
+from daemon.loop.cpu import STEAL_NOTABLE_PCT, describe
 from daemon.loop.supervisor import verdict
 from daemon.rig.report import endpoint_of, read_report
 
@@ -161,10 +161,7 @@ def summary_table(s: dict[str, Any]) -> Table:
     t.add_row("clock lateness", f"p50 {_us(wl['p50'])}  p99 {_us(wl['p99'])}  max {_us(wl['max'])}")
     cpu = s.get("cpu")
     if cpu is not None:
-        text = (
-            f"{cpu['busy_pct']:g} % busy, {cpu['steal_pct']:g} % stolen by the hypervisor (all "
-            "cores, while the clock ran)"
-        )
+        text = describe(cpu["busy_pct"], cpu["steal_pct"])
         if cpu["steal_pct"] >= STEAL_NOTABLE_PCT:
             text = f"[yellow]{text}: misses may be the host's[/]"
         t.add_row("machine CPU", text)

@@ -46,7 +46,7 @@ import numpy as np
 
 from daemon.errors import ExitCode
 from daemon.log.live import publish_records
-from daemon.loop.cpu import CpuShare, cpu_times
+from daemon.loop.cpu import CpuShare, cpu_times, share_between
 from daemon.loop.policy import MissPolicy
 from daemon.loop.rt import apply_rt, freeze_gc, thaw_gc
 from daemon.transport.session import open_session, set_runtime_env, zenoh_config
@@ -488,8 +488,7 @@ class Supervisor:
                 cpu0 = cpu_times()
                 self._watch(cmd_pub, beat_pub, stop, out)
                 out.wall_s = time.monotonic() - t_loop
-                cpu1 = cpu_times()
-                out.cpu = None if cpu0 is None or cpu1 is None else cpu1.share_since(cpu0)
+                out.cpu = share_between(cpu0, cpu_times())
             finally:
                 for sub in outs:  # the safe stop's outputs are not steps of the run
                     sub.undeclare()

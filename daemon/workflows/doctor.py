@@ -362,7 +362,7 @@ def _us(v: float) -> str:
 def check_timer(cfg: RthsConfig | None, n: int = 500) -> Check:
     """Lateness of the supervisor's own wake-ups (:class:`daemon.loop.pacing.Pacer`: sleep,
     then spin the last ``loop.spin_us``) at the loop's period, over ``n`` ticks."""
-    from daemon.loop.cpu import STEAL_NOTABLE_PCT, cpu_times
+    from daemon.loop.cpu import STEAL_NOTABLE_PCT, cpu_times, share_between
     from daemon.loop.pacing import Pacer
 
     period = cfg.tick_period if cfg is not None else 0.002
@@ -376,8 +376,7 @@ def check_timer(cfg: RthsConfig | None, n: int = 500) -> Check:
         slot = pacer.wait()
         late[i] = slot.late_ns / 1e3
         skipped += slot.skipped
-    cpu1 = cpu_times()
-    share = None if cpu0 is None or cpu1 is None else cpu1.share_since(cpu0)
+    share = share_between(cpu0, cpu_times())
     steal = None if share is None else share.steal_pct
     p50, p99 = (float(v) for v in np.percentile(late, [50, 99]))
     worst = float(late.max())

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from daemon.loop.cpu import CpuShare, CpuTimes, cpu_times, parse_cpu_line
+from daemon.loop.cpu import CpuShare, CpuTimes, cpu_times, describe, parse_cpu_line, share_between
 
 # user nice system idle iowait irq softirq steal guest guest_nice
 LINE = "cpu  1000 10 200 5000 40 0 50 300 0 0\n"
@@ -32,6 +32,11 @@ def test_shares_of_the_interval() -> None:
     assert after.share_since(before) == CpuShare(busy_pct=50.0, steal_pct=20.0)
     assert after.share_since(before).as_dict() == {"busy_pct": 50.0, "steal_pct": 20.0}
     assert before.share_since(before) is None  # no tick passed
+    assert share_between(before, after) == after.share_since(before)
+    assert share_between(None, after) is None and share_between(before, None) is None
+    assert describe(50.0, 20.0) == (
+        "50 % busy, 20 % stolen by the hypervisor (all cores, while the clock ran)"
+    )
 
 
 def test_reading_a_file(tmp_path: Path) -> None:
