@@ -20,12 +20,11 @@ from typing import TYPE_CHECKING, NamedTuple, Protocol
 
 import numpy as np
 
-from substructures.controller.amb import Amb
-from substructures.controller.ats import Ats
-
 if TYPE_CHECKING:
     from daemon.config.root import RthsConfig
     from daemon.loop.opensees import OpenSeesBackend
+    from substructures.controller.amb import Amb
+    from substructures.controller.ats import Ats
 
 __all__ = [
     "ControllerStep",
@@ -328,6 +327,11 @@ class ControllerStep:
         self.dt = cfg.simulation.dt
         self.reference = reference
         ctl = cfg.controller
+        # imported here: they pull in scipy.signal (≈ 0.8 s of start-up), which only the
+        # controller's process needs, not the supervisor's or the numerical node's
+        from substructures.controller.amb import Amb
+        from substructures.controller.ats import Ats
+
         self.compensator: Ats | Amb = (
             Amb(ctl.amb, self.dt) if ctl.compensator == "amb" else Ats(ctl.ats, self.dt)
         )

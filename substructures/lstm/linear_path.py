@@ -28,7 +28,6 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import lfilter
 
 from substructures.lstm.kernels import linear_path_step
 
@@ -82,6 +81,8 @@ def default_poles(
 
 def _states(poles: np.ndarray, x: np.ndarray) -> np.ndarray:
     """Filter states s_j(k) for every pole, (..., T, P, n_in) complex, from x (..., T, n_in)."""
+    from scipy.signal import lfilter  # here: the loop's numerical node never filters offline
+
     out = np.empty((*x.shape[:-1], len(poles), x.shape[-1]), dtype=np.complex128)
     xc = x.astype(np.complex128)
     for j, p in enumerate(poles):
