@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
+import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, NoReturn
 
 import typer
 from rich.text import Text
@@ -278,7 +280,7 @@ def node(
             "--site-sizes", help="Set by rths site: the client's sizes header (hex).", hidden=True
         ),
     ] = None,
-) -> int:
+) -> NoReturn:
     """Start one node of a run whose supervisor runs elsewhere; it serves one run.
 
     For nodes on other machines (loop.spawn lists the ones rths run starts itself); the node
@@ -322,11 +324,27 @@ def node(
             raise InputError("--site-fd: the numerical node of rths site only, with --site-sizes")
         from daemon.loop.nodes.numerical import NumericalNode
 
-        return run_node(
-            NumericalNode(cfg, _site_session(cfg, site_fd, site_sizes)), cfg, run_id, eps, link,
-            key=key,
+        _leave(
+            run_node(
+                NumericalNode(cfg, _site_session(cfg, site_fd, site_sizes)), cfg, run_id, eps,
+                link, key=key,
+            )
         )  # fmt: skip
-    return run_node(node_class(name)(cfg), cfg, run_id, eps, link, key=key)
+    _leave(run_node(node_class(name)(cfg), cfg, run_id, eps, link, key=key))
+
+
+def _leave(code: int) -> NoReturn:
+    """End a node's process once its run is over: its logs flushed, then ``os._exit``.
+
+    Everything the node owns is released by then (Zenoh session closed, link sockets closed,
+    RT settings left); what is left is the interpreter's own teardown of torch, numba and
+    Zenoh, about a second of every run's shutdown that the supervisor would wait for.
+    """
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(code)
 
 
 def _site_session(cfg: RthsConfig, fd: int, sizes: str) -> SiteSession:
