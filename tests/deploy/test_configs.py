@@ -70,9 +70,11 @@ def test_the_2_khz_bench_is_bench_toml_at_half_a_ms_with_its_step_counts_quadrup
         assert getattr(fast.loop, name) == getattr(base.loop, name), name
     assert fast.controller == base.controller and fast.rt == base.rt
     assert fast.zenoh == base.zenoh and fast.rig.law == base.rig.law
-    # everything else is the 1 kHz bench's, the spin included (the sleep's overshoot is in µs)
+    # everything else is the 1 kHz bench's but the spin, a smaller share of the period: the
+    # clock's spin and the ring's compute on one core stay under the kernel's RT bandwidth
     khz = load_config(DEPLOY / "bench-1khz.toml")
-    assert fast.loop.spin_us == khz.loop.spin_us
+    assert fast.loop.spin_us < khz.loop.spin_us
+    assert fast.loop.spin_us * 1e-6 / fast.tick_period <= khz.loop.spin_us * 1e-6 / khz.tick_period
     assert fast.loop.spawn == khz.loop.spawn and fast.loop.link == khz.loop.link
     # the ATS window keeps its 125 rows and its per-second rate limits
     ats, ats500 = Ats(fast.controller.ats, fast.step_dt), Ats(base.controller.ats, base.step_dt)
