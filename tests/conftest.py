@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 import warnings
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 
@@ -47,3 +48,33 @@ def _private_run_files(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Non
         os.environ.pop(RUNS_DIR_ENV, None)
     else:
         os.environ[RUNS_DIR_ENV] = old
+
+
+REALTIME_FILES = frozenset(
+    {
+        "tests/daemon/commands/test_site_cmd.py",
+        "tests/daemon/loop/test_loop_node.py",
+        "tests/daemon/loop/test_loop_pacing.py",
+        "tests/daemon/loop/test_loop_rt.py",
+        "tests/daemon/loop/test_site.py",
+        "tests/daemon/rig/test_bridges.py",
+        "tests/daemon/rig/test_peers_by_hand.py",
+    }
+)
+"""Files without the ``zenoh`` mark whose tests step a loop or a rig against the clock, or run
+SCHED_FIFO threads: they run in :data:`REALTIME_GROUP` too."""
+REALTIME_GROUP = "realtime"
+"""The xdist group of every test that starts real-time processes or threads."""
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Under xdist (pyproject.toml: ``-n 2 --dist loadgroup``) each test file runs on one worker,
+    its tests in their order (module fixtures and a file's sequence hold as in one process), and
+    every test that runs against the clock (the ``zenoh`` mark, :data:`REALTIME_FILES`) runs in
+    one group: never two real-time runs at once, each beside at most one other worker's
+    ordinary test, as on a machine with one busy process."""
+    root = Path(str(config.rootpath))
+    for item in items:
+        rel = item.path.relative_to(root).as_posix()
+        realtime = item.get_closest_marker("zenoh") is not None or rel in REALTIME_FILES
+        item.add_marker(pytest.mark.xdist_group(REALTIME_GROUP if realtime else rel))
