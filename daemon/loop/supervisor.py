@@ -94,6 +94,9 @@ _AHEAD = 2
 """Steps an output may be ahead of the latest NumericalOutput seen (-)."""
 _HORIZON_MAX_NS = 250_000_000
 """The longest a step's record waits for an output once the clock has sent its last step (ns)."""
+_FAULT_GRACE_NS = 20_000_000
+"""After a fault or a stop, how long the steps the clock started wait for their outputs still
+on the way before they are recorded with what came (ns)."""
 _STALE_NS = 5_000_000
 """A main-thread wake this much later than its period after the one before (ns) means the
 supervisor itself was not running: what it has received may lag what was sent."""
@@ -319,6 +322,8 @@ class Supervisor:
         self._lock = threading.Lock()
         self._start_ns = 0
         self._stopping = False
+        self._node_reported = False
+        """A node reported a fault of its own (an event of FAULT or INTERLOCK severity)."""
         """The run has ended (or is ending): the rig's outputs are its safe stop's."""
         self._unconfirmed: str | None = None
         """A node's report that its safe stop was not confirmed by the rig's measurements."""
@@ -459,6 +464,7 @@ class Supervisor:
         elif ev.reason is Reason.SAFE_STOP_UNCONFIRMED:
             self._unconfirmed = text  # the stop's own fault, judged when the stop is over
         elif ev.severity in _FAULT_SEVERITIES:
+            self._node_reported = True
             self._set_fault(ev.reason, node, text)
         elif ev.reason is Reason.NODE_HUNG and self._watchdog is None:
             self._watchdog = (node, text)  # a node's watchdog safe-stopped the rig
@@ -725,6 +731,15 @@ class Supervisor:
                 self.progress(run.next, run.n)
             time.sleep(_WAKE_S)
         if reason is not None:  # record what came of the steps already started
+            # a node that reported its own fault has stopped its part; the outputs it and the
+            # others sent before the report may still be on their way (another channel, a
+            # reader thread not yet run): the steps they complete are waited for, briefly,
+            # before the rest is recorded with what came (a fault the supervisor found itself
+            # is stopped at once)
+            grace_end = mono() + (_FAULT_GRACE_NS if self._node_reported else 0)
+            while run.next <= self._seen[NUMERICAL] and mono() < grace_end:
+                self._close_ready(run, None, force=False)
+                time.sleep(_WAKE_S)
             self._stopping = True
             self._close_ready(run, mono(), force=True)
         if self.progress is not None:
