@@ -189,8 +189,17 @@ def _spawn(
     return out
 
 
-def _reap(children: dict[str, Child], timeout_s: float, force: bool) -> dict[str, int | None]:
-    """Wait for the nodes to exit (bounded), terminate the rest, then kill; their exit codes."""
+def _reap(
+    children: dict[str, Child], timeout_s: float, force: bool, hung: str | None = None
+) -> dict[str, int | None]:
+    """Wait for the nodes to exit (bounded), terminate the rest, then kill; their exit codes.
+
+    A node the supervisor found ``hung`` is killed at once: stopped or stuck, it answers
+    neither the shutdown nor SIGTERM, and waiting for it only delays the run's end.
+    """
+    if hung in children and children[hung].proc.poll() is None:
+        log.warning("node %s hung: killing it", hung)
+        children[hung].proc.kill()
     end = time.monotonic() + (0.0 if force else timeout_s)
     for c in children.values():
         with contextlib.suppress(subprocess.TimeoutExpired):
@@ -360,7 +369,7 @@ def _run_locked(
                 try:
                     outcome = sup.run(flags)
                 finally:
-                    codes = _reap(children, cfg.loop.shutdown_timeout_s, flags.force_exit)
+                    codes = _reap(children, cfg.loop.shutdown_timeout_s, flags.force_exit, sup.hung)
             rig_stop = _rig_stop(cfg, logs_dir, outcome, codes, recorder)
             if awake is not None:
                 outcome.rt.setdefault(SUPERVISOR, []).append(awake.as_dict())

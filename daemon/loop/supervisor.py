@@ -587,6 +587,12 @@ class Supervisor:
                     self._close_link(link)
         return out
 
+    @property
+    def hung(self) -> str | None:
+        """The node this supervisor found hung (the run's fault), else None."""
+        fault = self._fault
+        return fault[1] if fault is not None and fault[0] is Reason.NODE_HUNG else None
+
     def _close_link(self, link: Link) -> None:
         """Stop the link's reader, close the sockets; what the kernel dropped is an event."""
         dropped = link.shut(self._link_token)
@@ -1059,7 +1065,8 @@ class Supervisor:
             )
         cmd_pub.put(self.encoder.encode(Command(CommandAction.SHUTDOWN, reason, ramp), k))
         end = time.monotonic() + cfg.loop.shutdown_timeout_s
-        while self._alive and time.monotonic() < end and not stop.force_exit:
+        gone = {hung} if hung is not None else set()  # a hung node does not leave by itself
+        while self._alive - gone and time.monotonic() < end and not stop.force_exit:
             time.sleep(0.005)
         out.node_states = {n: s.name for n, s in self._states.items()}
         out.rejected = _rejections(self._node_rejected, self.stats, self._reject_reasons)
