@@ -299,10 +299,17 @@ def _condition(c: dict[str, Any]) -> list[str]:
     ]
 
 
+def _snr(c: dict[str, Any]) -> str:
+    """A condition's load-cell SNR (dB) of a ``--snr-db`` sweep; 'none' without noise."""
+    snr = (c.get("load_cell") or {}).get("snr_db")
+    return "none" if snr is None else fmt(snr)
+
+
 def render_conditions(r: dict[str, Any]) -> str:
     """``bench/accuracy.py --json`` over several conditions: every J of each."""
     rows = []
     by_comp = any("compensator" in c for c in r["conditions"])
+    by_snr = any((c.get("load_cell") or {}).get("swept") for c in r["conditions"])
     for c in r["conditions"]:
         h = c.get("hybrid") or {}
         j = h.get("J") or {}
@@ -311,6 +318,7 @@ def render_conditions(r: dict[str, Any]) -> str:
         rows.append(
             _condition(c)
             + ([fmt(c.get("compensator"))] if by_comp else [])
+            + ([_snr(c)] if by_snr else [])
             + [fmt(j.get(f"J{i}")) for i in range(1, 10)]
             + [
                 fmt(j3.get("a_body")),
@@ -320,6 +328,7 @@ def render_conditions(r: dict[str, Any]) -> str:
             ]
         )
     cols = ["backend", "law", "ΔT °C", "rate Hz"] + (["compensator"] if by_comp else [])
+    cols += ["load-cell SNR dB"] if by_snr else []
     cols += ["J1 ms"] + [f"J{i} %" for i in range(2, 10)]
     cols += ["J3 a_body %", "J3 u_ss %", "RMS u_ss %", "RMS F_ss %"]
     head = (

@@ -187,3 +187,20 @@ def test_accuracy_by_compensator_and_the_plant_set_have_their_tables(tmp_path: P
     assert "## plants (compensation on any plant)" in text and "AMB, lstm backend" in text
     assert "| nominal | completed | 0.2 | 1 | 5 | 0.5 | met |" in text
     assert "| 2 draws, worst | 1 not completed | 0.2 | 1 | 5 | 0.5 | 1 miss a goal |" in text
+
+
+def test_a_load_cell_noise_sweep_has_its_snr_column(tmp_path: Path) -> None:
+    cond = {"backend": "lstm", "law": "clipped", "temperature_degc": 0.0, "rate_hz": 500.0}
+    hybrid = {"J": {f"J{i}": float(i) for i in range(1, 10)}}
+    rows = [
+        {**cond, "load_cell": {"snr_db": snr, "swept": True}, "hybrid": hybrid}
+        for snr in (60.0, 20.0, None)
+    ]
+    _write(tmp_path, "snr", {"conditions": rows})
+    text = report.render_report(tmp_path)
+    assert "| backend | law | ΔT °C | rate Hz | load-cell SNR dB | J1 ms |" in text
+    for snr in ("60", "20", "none"):
+        assert f"| lstm | clipped | 0 | 500 | {snr} | 1 | 2 |" in text, snr
+    # without a sweep (the load cell as configured) the column is left out
+    _write(tmp_path, "snr", {"conditions": [{**cond, "hybrid": hybrid}]})
+    assert "load-cell SNR" not in report.render_report(tmp_path)
