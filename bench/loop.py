@@ -446,6 +446,22 @@ def _bench(args: argparse.Namespace, base: RthsConfig) -> dict[str, Any]:
         say(f"live  {_line(with_live)}  (viewer got {got:,} steps)")
         say(f"nopub {_line(unpublished)}  (record.publish = false)")
     return {
+        **_head(args, base, floor, floors, compute),
+        "main": runs[0],
+        "runs": runs,
+        "live": live,
+    }
+
+
+def _head(
+    args: argparse.Namespace,
+    base: RthsConfig,
+    floor: dict[str, Any] | None,
+    floors: dict[str, Any],
+    compute: dict[str, Any],
+) -> dict[str, Any]:
+    """What every result of this bench starts with: the loop measured and the floors of the call."""
+    return {
         "config": str(args.config) if args.config else "bundled defaults",
         "link": base.loop_link,
         "numerical_backend": base.numerical.backend,
@@ -453,9 +469,6 @@ def _bench(args: argparse.Namespace, base: RthsConfig) -> dict[str, Any]:
         "bare_clock": floor,
         "transport_floor": floors,
         "compute_us": compute,
-        "main": runs[0],
-        "runs": runs,
-        "live": live,
     }
 
 
@@ -491,13 +504,7 @@ def _ab(
             f"{_fmt(m['compute_controller_p50_us'])}/{_fmt(m['compute_rig_p50_us'])}"
         )
     return {
-        "config": str(args.config) if args.config else "bundled defaults",
-        "link": base.loop_link,
-        "numerical_backend": base.numerical.backend,
-        "rate_hz": 1.0 / base.tick_period,
-        "bare_clock": floor,
-        "transport_floor": floors,
-        "compute_us": compute,
+        **_head(args, base, floor, floors, compute),
         "ab": {"variants": list(args.ab), "runs": runs, "median": medians},
     }
 
