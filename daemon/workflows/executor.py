@@ -81,6 +81,9 @@ LIBRARIES: tuple[str, ...] = ("numpy", "scipy", "numba")
 the dataset's simulation computes with (a backend computing with another passes its own)."""
 _SOURCE_PACKAGES = ("daemon", "substructures", "messages")
 _POLL_S = 0.1
+_PROGRESS_FLUSH_S = 10.0
+"""Longest a process pool waits, once every job is done, for progress reports still on their
+way (s): a loaded machine runs a worker's queue feeder late."""
 
 
 class ClusterError(RthsError):
@@ -155,9 +158,18 @@ def _pool_report(n: int) -> None:
         _QUEUE.put(n)
 
 
-def _pool_job(fn: JobFn[J, S, R], number: int, job: J, shared: S) -> tuple[int, R]:
-    """One job in a pool worker; its progress goes to the parent's queue."""
-    return number, fn(job, shared, _pool_report)
+def _pool_job(fn: JobFn[J, S, R], number: int, job: J, shared: S) -> tuple[int, R, int]:
+    """One job in a pool worker; its progress goes to the parent's queue. Returns the job's
+    number, its result and how many progress reports it sent (which may still be on their
+    way when the result is in)."""
+    sent = 0
+
+    def report(n: int) -> None:
+        nonlocal sent
+        sent += 1
+        _pool_report(n)
+
+    return number, fn(job, shared, report), sent
 
 
 class _SingleThreadedBlas:
@@ -204,12 +216,15 @@ class ProcessPool:
         ctx = get_context("spawn")
         progress_queue = ctx.Queue()
         results: dict[int, R] = {}
+        counts = {"sent": 0, "got": 0}  # progress reports: the finished jobs' own count, taken
 
         def drain(timeout: float) -> None:
             try:
                 on_progress(progress_queue.get(timeout=timeout))
+                counts["got"] += 1
                 while True:
                     on_progress(progress_queue.get_nowait())
+                    counts["got"] += 1
             except queue.Empty:
                 pass
 
@@ -230,18 +245,24 @@ class ProcessPool:
                     done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
                     for fut in done:
                         try:
-                            i, res = fut.result()
+                            i, res, sent = fut.result()
                         except BrokenProcessPool as exc:
                             raise RthsError(
                                 f"a worker process died ({exc}); nothing was written"
                             ) from None
                         results[i] = res
+                        counts["sent"] += sent
                     drain(0.0 if done else 0.05)
             except BaseException:
                 for fut in pending:
                     fut.cancel()
                 raise
+            # a worker's last reports travel on its queue's feeder thread and may come after
+            # its result: every report of the finished jobs is taken (bounded) before the end
+            end = time.monotonic() + _PROGRESS_FLUSH_S
             drain(0.1)
+            while counts["got"] < counts["sent"] and time.monotonic() < end:
+                drain(0.1)
         return _collect(results, len(jobs))
 
 
