@@ -190,6 +190,16 @@ def rig_emulator(
         float | None,
         typer.Option("--duration-s", help="Stop after this long (s); default: until Ctrl-C."),
     ] = None,
+    fifo_priority: Annotated[
+        int | None,
+        typer.Option(
+            "--fifo-priority",
+            help="Serve at SCHED_FIFO with this priority (1-99), as a rig's own controller runs "
+            "apart from the host's load; where the machine does not permit it, said, and served "
+            "at normal priority. Default: normal priority.",
+            show_default=False,
+        ),
+    ] = None,
     config: ConfigOption = None,
     as_json: JsonOption = False,
 ) -> None:
@@ -224,6 +234,8 @@ def rig_emulator(
         raise InputError(f"--watchdog-ms must be positive, got {watchdog_ms}")
     if duration_s is not None and duration_s <= 0:
         raise InputError(f"--duration-s must be positive, got {duration_s}")
+    if fifo_priority is not None and not 1 <= fifo_priority <= 99:
+        raise InputError(f"--fifo-priority must be in 1..99, got {fifo_priority}")
     at = DEFAULT_PORTS[protocol] if port is None else port
     try:  # first, so a client can connect while the rig model is built below
         sock = listen(protocol, host, at, transport)  # type: ignore[arg-type]
@@ -239,6 +251,9 @@ def rig_emulator(
     except BaseException:
         sock.close()
         raise
+
+    if fifo_priority is not None:
+        _serve_at_fifo(fifo_priority)
 
     def _stop(*_: object) -> None:
         emu.request_stop()
@@ -262,6 +277,24 @@ def rig_emulator(
     if emu.stats.last_reason:
         t.add_row("last event", escape(emu.stats.last_reason))
     err_console.print(t)
+
+
+def _serve_at_fifo(priority: int) -> None:
+    """SCHED_FIFO ``priority`` for this thread and the threads it starts later (the emulator's
+    serving ones); not permitted, said on stderr, and the emulator serves at normal priority."""
+    import os
+
+    try:
+        reset = getattr(os, "SCHED_RESET_ON_FORK", 0)  # processes it starts: ordinary again
+        os.sched_setscheduler(0, os.SCHED_FIFO | reset, os.sched_param(priority))
+    except (AttributeError, OSError) as exc:
+        why = getattr(exc, "strerror", None) or exc
+        err_console.print(
+            f"--fifo-priority {priority}: not applied ({why}); serving at normal priority",
+            markup=False,
+        )
+        return
+    err_console.print(f"serving at SCHED_FIFO {priority}", markup=False)
 
 
 def _emulator_on(

@@ -7,6 +7,7 @@ import re
 import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -62,6 +63,8 @@ def test_rig_list_table_shows_every_key_in_full(
         ["--latency-ms", "-1"],
         ["--port", "70000"],
         ["--watchdog-ms", "0"],
+        ["--fifo-priority", "0"],
+        ["--fifo-priority", "100"],
     ],
 )
 def test_rig_emulator_bad_options_exit_2(
@@ -95,6 +98,42 @@ def test_rig_emulator_serves_and_reports_json() -> None:
     assert first.startswith("listening on openfresco tcp 127.0.0.1:")
     rep = json.loads(last)
     assert rep["protocol"] == "openfresco" and rep["sessions"] == 0 and rep["trips"] == 0
+
+
+def test_rig_emulator_serves_at_sched_fifo_where_permitted() -> None:
+    """--fifo-priority: the serving threads at SCHED_FIFO where the machine permits it, else
+    said, and served at normal priority (the emulator still serves)."""
+    import os
+
+    from daemon.loop.rt import rt_rights
+
+    argv = ["rig-emulator", "--port", "0", "--duration-s", "3", "--fifo-priority", "60"]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "daemon.cli", *argv], cwd=ROOT, stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert proc.stdout is not None and proc.stderr is not None
+        assert proc.stdout.readline().startswith("listening on udp")
+        assert proc.stdout.readline().startswith("ready:")
+        reset = getattr(os, "SCHED_RESET_ON_FORK", 0)
+
+        def policy_now() -> int:
+            return os.sched_getscheduler(proc.pid) & ~reset
+
+        deadline = time.monotonic() + 2.0
+        while policy_now() != os.SCHED_FIFO and time.monotonic() < deadline:
+            time.sleep(0.01)
+        policy = policy_now()
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    if rt_rights().max_fifo >= 60:
+        assert policy == os.SCHED_FIFO and "serving at SCHED_FIFO 60" in err
+    else:
+        assert policy != os.SCHED_FIFO and "--fifo-priority 60: not applied" in err
 
 
 def test_rig_check_against_the_emulator_and_with_nothing_there(
