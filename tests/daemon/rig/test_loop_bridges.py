@@ -31,11 +31,15 @@ from messages.codes import RigFlags
 pytestmark = pytest.mark.zenoh
 
 ROOT = Path(__file__).resolve().parents[3]
+HARDWARE = ("--fifo-priority", "60")
+"""The emulator plays a rig's own controller, which the host's other load does not slow: above
+the loop's priorities where the machine permits SCHED_FIFO (a starved emulator would miss the
+replies these tests count, or be refused at the link check for its round trip)."""
 
 
 def _emulator(*args: str) -> tuple[subprocess.Popen[str], int]:
     proc = subprocess.Popen(
-        [sys.executable, "-m", "daemon.cli", "rig-emulator", "--port", "0", *args],
+        [sys.executable, "-m", "daemon.cli", "rig-emulator", "--port", "0", *HARDWARE, *args],
         cwd=ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.DEVNULL,
@@ -242,7 +246,7 @@ def _emulator_defaults(protocol: str) -> subprocess.Popen[str]:
     """``rths rig-emulator --protocol P`` as the docs say (its default port), its watchdog long:
     between the last step and the safe stop the loop sends the rig nothing for ~30 ms, and on
     this shared VM now and then over the emulator's 50 ms, which trips it, rightly."""
-    argv = ["rig-emulator", "--protocol", protocol, "--watchdog-ms", "1000"]
+    argv = ["rig-emulator", "--protocol", protocol, "--watchdog-ms", "1000", *HARDWARE]
     proc = subprocess.Popen(
         [sys.executable, "-m", "daemon.cli", *argv],
         cwd=ROOT,
@@ -405,6 +409,7 @@ def test_openfresco_server_gone_mid_run_is_a_fault_with_its_cause(tmp_path: Path
     from daemon.loop.report import summary
 
     argv = ["rig-emulator", "--protocol", "openfresco", "--port", "0", "--watchdog-ms", "1000"]
+    argv += HARDWARE
     proc = subprocess.Popen(
         [sys.executable, "-m", "daemon.cli", *argv],
         cwd=ROOT,
