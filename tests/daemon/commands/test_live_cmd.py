@@ -40,14 +40,15 @@ def _env() -> dict[str, str]:
     return dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
 
 
-def _run_config(tmp_path: Path, **zenoh: Any) -> Path:
-    """A second of the crossing on the simply supported bridge with the physics backend (fast to
-    start), a deadline policy that never aborts on a loaded machine."""
+def _run_config(tmp_path: Path, duration_s: float = 1.0, **zenoh: Any) -> Path:
+    """A second (``duration_s``) of the crossing on the simply supported bridge with the physics
+    backend (fast to start), a deadline policy that never aborts on a loaded machine."""
     cfg = {
         "bridge": {"kind": "simply_supported"},
         "numerical": {"backend": "physics"},
         "loop": {
-            "duration_s": 1.0, "abort_consecutive": 100_000, "abort_ratio": 1.0, "miss_budget": 1.0,
+            "duration_s": duration_s, "abort_consecutive": 100_000, "abort_ratio": 1.0,
+            "miss_budget": 1.0,
             "safe_stop_ramp_s": 0.1, "startup_timeout_s": 60.0, "hang_steps": 250,
         },
         "zenoh": zenoh,
@@ -190,8 +191,10 @@ def test_echo_a_live_run_until_it_ends(tmp_path: Path, capsys) -> None:
 @pytest.mark.zenoh
 def test_echo_finds_a_default_run_without_connect(tmp_path: Path, capsys) -> None:
     """A run on the default ephemeral port announces itself and prints its endpoint; echo
-    finds it with no --connect and prints consecutive steps, one line each or one field."""
-    cfg = _run_config(tmp_path)
+    finds it with no --connect and prints consecutive steps, one line each or one field. The
+    run is long enough for the second echo to find it after the first has ended, on a loaded
+    machine too."""
+    cfg = _run_config(tmp_path, duration_s=4.0)
     run = subprocess.Popen(
         [*CLI, "run", "-c", str(cfg), "--record", str(tmp_path / "a.mcap")], cwd=tmp_path,
         env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
