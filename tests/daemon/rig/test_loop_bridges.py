@@ -419,6 +419,7 @@ def test_openfresco_server_gone_mid_run_is_a_fault_with_its_cause(tmp_path: Path
     )
     assert proc.stdout is not None
     port = int(proc.stdout.readline().rsplit(":", 1)[1])
+    assert proc.stdout.readline().startswith("ready:")  # the rig model is built: it serves
     killed: list[int] = []
 
     def progress(done: int, planned: int) -> None:
