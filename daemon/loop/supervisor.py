@@ -322,9 +322,9 @@ class Supervisor:
         self._lock = threading.Lock()
         self._start_ns = 0
         self._stopping = False
+        """The run has ended (or is ending): the rig's outputs are its safe stop's."""
         self._node_reported = False
         """A node reported a fault of its own (an event of FAULT or INTERLOCK severity)."""
-        """The run has ended (or is ending): the rig's outputs are its safe stop's."""
         self._unconfirmed: str | None = None
         """A node's report that its safe stop was not confirmed by the rig's measurements."""
         self._clock_end: int | None = None
@@ -1028,7 +1028,7 @@ class Supervisor:
         k = self._closed_below
         out.stop_mono_ns = time.monotonic_ns()
         cmd_pub.put(self.encoder.encode(Command(CommandAction.SAFE_STOP, reason, ramp), k))
-        hung = self._fault[1] if self._fault and self._fault[0] is Reason.NODE_HUNG else None
+        hung = self.hung
         waiting = {n for n in (CONTROLLER, RIG) if n in self._alive and n != hung}
         deadline = t0 + ramp + 1.0
         while waiting and time.monotonic() < deadline and not stop.force_exit:
