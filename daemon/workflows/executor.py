@@ -260,7 +260,6 @@ class ProcessPool:
             # a worker's last reports travel on its queue's feeder thread and may come after
             # its result: every report of the finished jobs is taken (bounded) before the end
             end = time.monotonic() + _PROGRESS_FLUSH_S
-            drain(0.1)
             while counts["got"] < counts["sent"] and time.monotonic() < end:
                 drain(0.1)
         return _collect(results, len(jobs))
