@@ -61,7 +61,6 @@ import math
 from typing import NamedTuple, Protocol
 
 import numpy as np
-import scipy.signal
 from numpy.typing import ArrayLike, NDArray
 
 from substructures.controller.actuator import Actuator
@@ -110,8 +109,17 @@ def butterworth_lowpass(order: int, cutoff_hz: float, dt: float) -> Lti:
     """
     if not 0 < cutoff_hz < 0.5 / dt:
         raise ValueError(f"cut-off {cutoff_hz} Hz must lie in (0, {0.5 / dt:g}) Hz at dt = {dt}")
-    b, a = scipy.signal.butter(order, 2 * np.pi * cutoff_hz, btype="low", analog=True)
+    b, a = _butter_analog(order, 2 * np.pi * cutoff_hz)
     return tf(b, a).sample(dt)
+
+
+def _butter_analog(order: int, wc: float) -> tuple[FloatArray, FloatArray]:
+    """``(b, a)`` of the analog Butterworth low-pass of ``order`` and cut-off ``wc`` (rad/s),
+    as :func:`scipy.signal.butter` with ``analog=True`` (poles evenly on the left half of the
+    circle of radius ``wc``, no zeros, unit gain at DC). Not imported from scipy.signal for the
+    reason :mod:`substructures.controller.lti` gives (its import's cost in every node start)."""
+    poles = -np.exp(1j * np.pi * np.arange(-order + 1, order, 2) / (2 * order)) * wc
+    return np.array([wc**order]), np.real(np.poly(poles))
 
 
 class Ats:

@@ -29,7 +29,6 @@ from typing import NamedTuple
 
 import numpy as np
 import scipy.linalg
-import scipy.signal
 from numpy.typing import ArrayLike, NDArray
 
 from substructures.controller.kernels import lti_step
@@ -49,6 +48,43 @@ def _trim(p: FloatArray) -> FloatArray:
     """Drop exactly zero leading coefficients (at least one coefficient is kept)."""
     nz = np.flatnonzero(p)
     return p[nz[0] :] if nz.size else np.zeros(1)
+
+
+# The three conversions below are scipy.signal's (tf2ss, ss2tf, cont2discrete's "zoh") for a
+# SISO system, term for term; the tests hold them equal to scipy.signal's. They are here, not
+# imported, because importing scipy.signal costs about 1 s of CPU (scipy 1.17: it imports
+# scipy.stats and scipy.ndimage and rewrites docstrings), once in each of the loop's rig and
+# controller processes at every start, for these few lines of linear algebra.
+
+
+def _tf2ss(num: FloatArray, den: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, float]:
+    """Controllable canonical realisation of ``num/den`` (trimmed, proper, ``deg den >= 1``),
+    as :func:`scipy.signal.tf2ss`: ``A`` (n×n), ``B`` (n), ``C`` (n), ``D``."""
+    n, d = num / den[0], den / den[0]
+    k = d.size
+    n = np.concatenate((np.zeros(k - n.size), n))
+    A = np.vstack((-d[1:][None, :], np.eye(k - 2, k - 1)))
+    B = np.eye(k - 1, 1)[:, 0]
+    C = n[1:] - n[0] * d[1:]
+    return A, B, C, float(n[0])
+
+
+def _ss2tf(A: FloatArray, B: FloatArray, C: FloatArray, D: float) -> tuple[FloatArray, FloatArray]:
+    """``(num, den)`` of a SISO realisation, as :func:`scipy.signal.ss2tf`: ``den`` the
+    characteristic polynomial of ``A``, ``num = poly(A − B C) + (D − 1)·den``."""
+    den = np.poly(A)
+    return np.poly(A - np.outer(B, C)) + (D - 1.0) * den, den
+
+
+def _zoh(A: FloatArray, B: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
+    """Zero-order-hold ``(Ad, Bd)`` over ``dt`` (s), as :func:`scipy.signal.cont2discrete`'s
+    ``"zoh"``: the exponential of ``[[A, B], [0, 0]]·dt``."""
+    n = A.shape[0]
+    em = np.zeros((n + 1, n + 1))
+    em[:n, :n] = A
+    em[:n, n] = B
+    ms = scipy.linalg.expm(dt * em)
+    return ms[:n, :n], ms[:n, n]
 
 
 @dataclass(frozen=True, eq=False)
@@ -132,15 +168,13 @@ class Lti:
             )
         if d.size == 1:  # a static gain
             return cls(np.zeros((0, 0)), np.zeros(0), np.zeros(0), float(n[-1] / d[0]), dt)
-        A, B, C, D = scipy.signal.tf2ss(n, d)
+        A, B, C, D = _tf2ss(n, d)
         # Balance A by a diagonal similarity T (A -> T^-1 A T): keeps expm accurate for badly
         # scaled coefficients; the transfer function is unchanged.
         _, (scale, _perm) = scipy.linalg.matrix_balance(A, permute=False, separate=True)
         T = scale
         A = A * (1.0 / T)[:, None] * T[None, :]
-        B = B[:, 0] / T
-        C = C[0, :] * T
-        return cls(A, B, C, float(D[0, 0]), dt)
+        return cls(A, B / T, C * T, D, dt)
 
     # ------------------------------------------------------------------ inspection
     @property
@@ -161,8 +195,7 @@ class Lti:
         """
         if self.order == 0:
             return np.array([self.D]), np.array([1.0])
-        num, den = scipy.signal.ss2tf(self.A, self.B[:, None], self.C[None, :], [[self.D]])
-        num = num[0]
+        num, den = _ss2tf(self.A, self.B, self.C, self.D)
         keep = np.flatnonzero(np.abs(num) > 1e-9 * np.maximum(np.abs(den), 1e-300))
         return (num[keep[0] :] if keep.size else np.zeros(1)), den
 
@@ -305,6 +338,11 @@ class Lti:
             raise ValueError(f"sample time must be positive, got {dt}")
         if self.order == 0:
             return Lti(self.A, self.B, self.C, self.D, dt)
+        if method == "zoh":
+            Ad, Bd = _zoh(self.A, self.B, dt)
+            return Lti(Ad, Bd, self.C, self.D, dt)
+        import scipy.signal  # the other methods: rarely used, and the import is slow (above)
+
         Ad, Bd, Cd, Dd, _ = scipy.signal.cont2discrete(
             (self.A, self.B[:, None], self.C[None, :], np.array([[self.D]])), dt, method=method
         )

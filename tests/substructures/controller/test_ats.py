@@ -200,6 +200,16 @@ def test_differencing_fallback_formula() -> None:
     assert u[0] == 0.0
 
 
+@pytest.mark.parametrize("order", [1, 2, 3, 6, 9])
+def test_the_analog_butterworth_is_scipy_signals(order: int) -> None:
+    from substructures.controller.ats import _butter_analog
+
+    b, a = _butter_analog(order, 2 * np.pi * 20.0)
+    sb, sa = scipy.signal.butter(order, 2 * np.pi * 20.0, analog=True)
+    np.testing.assert_allclose(b, sb, rtol=1e-12)
+    np.testing.assert_allclose(a, sa, rtol=1e-12)
+
+
 def test_filter_is_the_authors_zoh_butterworth() -> None:
     """Same as scipy's ZOH discretisation of butter(6, 2π·20, 's') applied by lfilter."""
     f = butterworth_lowpass(6, 20.0, DT)

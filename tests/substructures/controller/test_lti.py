@@ -146,3 +146,48 @@ def test_unstable_systems_are_named() -> None:
     with pytest.raises(ValueError, match="unit circle"):
         gd.require_stable()
     assert isinstance(tf([1.0], [1.0, 2.0]).require_stable(), Lti)
+
+
+@pytest.mark.parametrize(
+    ("num", "den"),
+    [
+        ([2.0], [0.05, 1.0]),
+        ([1.0, 4.0], [1.0, 6.0, 25.0, 30.0]),
+        ([3.0, 0.0, 1.0], [2.0, 5.0, 7.0]),  # biproper, den not monic
+        ([1.0], [1.0, 2 * 0.3 * 80.0, 80.0**2, 0.0]),  # an integrator
+    ],
+)
+def test_conversions_equal_scipy_signal(num: list[float], den: list[float]) -> None:
+    """tf2ss, ss2tf and the zero-order hold are written out (scipy.signal's import is slow in
+    every node's start): they give scipy.signal's answers."""
+    from substructures.controller.lti import _ss2tf, _tf2ss, _zoh
+
+    n, d = np.asarray(num), np.asarray(den)
+    A, B, C, D = _tf2ss(n, d)
+    sA, sB, sC, sD = scipy.signal.tf2ss(n, d)
+    np.testing.assert_allclose(A, sA, rtol=1e-15, atol=0)
+    np.testing.assert_allclose(B, sB[:, 0], rtol=1e-15, atol=0)
+    np.testing.assert_allclose(C, sC[0], rtol=1e-15, atol=0)
+    assert float(sD[0, 0]) == pytest.approx(D, rel=1e-15)
+    tn, td = _ss2tf(A, B, C, D)
+    snum, sden = scipy.signal.ss2tf(sA, sB, sC, sD)
+    np.testing.assert_allclose(tn, snum[0], rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(td, sden, rtol=1e-13, atol=0)
+    Ad, Bd = _zoh(A, B, 0.002)
+    sAd, sBd, *_ = scipy.signal.cont2discrete((sA, sB, sC, sD), 0.002, method="zoh")
+    np.testing.assert_allclose(Ad, sAd, rtol=1e-14, atol=1e-16)
+    np.testing.assert_allclose(Bd, sBd[:, 0], rtol=1e-14, atol=1e-18)
+    # and through the public surface: the sampled system responds as scipy's
+    u = np.sin(np.arange(200) * 0.05)
+    bn, bd, _ = scipy.signal.cont2discrete((n, d), 0.002, method="zoh")
+    ours = simulate(tf(num, den).sample(0.002), u).outputs
+    np.testing.assert_allclose(ours, scipy.signal.lfilter(bn[0], bd, u), rtol=1e-7, atol=1e-12)
+
+
+def test_other_discretisations_are_scipy_signals() -> None:
+    g = tf([1.0], [0.05, 1.0])
+    gd = g.sample(0.01, method="bilinear")
+    bn, bd, _ = scipy.signal.cont2discrete(([1.0], [0.05, 1.0]), 0.01, method="bilinear")
+    num, den = gd.tf()
+    np.testing.assert_allclose(den, bd, rtol=1e-12)
+    np.testing.assert_allclose(num, bn[0], rtol=1e-12)
