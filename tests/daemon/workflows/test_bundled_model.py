@@ -10,10 +10,14 @@ import numpy as np
 import pytest
 
 from daemon.config.root import config_from_mapping
-from daemon.store.dataset import dataset_fingerprint, fingerprint_deviation
+from daemon.store.dataset import fingerprint_deviation
 from daemon.store.model import default_model_path, load_model
-from daemon.workflows.dataset_build import build_dataset
-from daemon.workflows.evaluation import run_evaluation
+from daemon.workflows.dataset_build import BatchInputs, condition_ranges, physics_of, simulate_batch
+from daemon.workflows.evaluation import check_targets
+from substructures.accuracy import accuracy_report
+from substructures.bridge.build import build_bridge
+from substructures.dataset import dataset_conditions, deck_temperature_shape, split_conditions
+from substructures.features import OUTPUT_FEATURES
 
 ROOT = Path(__file__).resolve().parents[3]
 OUTPUTS = ("u_ss", "a_body", "v_body", "v_bogie")
@@ -34,25 +38,33 @@ def _readme_table() -> dict[str, tuple[float, float, float, float]]:
 
 
 @pytest.mark.slow
-def test_the_bundled_model_is_what_the_readme_says(tmp_path: Path) -> None:
+def test_the_bundled_model_is_what_the_readme_says() -> None:
+    """Its dataset's 135 conditions rebuilt from the current physics (one vectorised batch in
+    this process) are the conditions it recorded (their peaks, to the rounding another CPU or
+    another batch may give), and its accuracy on their test split, run by the stateful
+    predictor as the loop and ``rths evaluate`` run it, is the README's table."""
     model = load_model(default_model_path())
     ds = model.meta["dataset"]
     cfg = config_from_mapping(ds["config"], "model.json dataset.config")
-    gen = ds.get("generator") or {}
-    built = build_dataset(
-        cfg,
-        tmp_path / "dataset",
-        workers=2,
-        batch_size=int(gen.get("batch_size", 68)),
-        quick=bool(gen.get("quick", False)),
-    )
-    rebuilt = built.manifest["content_hash"]
-    if rebuilt != model.dataset_hash:  # another CPU may round the last bits otherwise
-        deviation = fingerprint_deviation(ds["fingerprint"], dataset_fingerprint(built.manifest))
-        assert deviation <= 1e-6, (rebuilt, model.dataset_hash, deviation)
-    report = run_evaluation(default_model_path(), tmp_path / "dataset", tmp_path / "report",
-                            figures=False)  # fmt: skip
-    acc = report["lstm"]["accuracy"]
+    conditions = dataset_conditions(cfg.dataset)
+    test = split_conditions(conditions, cfg.dataset.split, cfg.dataset.split_seed)["test"]
+    assert len(conditions) == len(ds["fingerprint"]) and len(test) == ds["split_sizes"]["test"]
+    physics = physics_of(cfg)
+    shared = BatchInputs(physics, build_bridge(cfg.bridge, gravity=cfg.simulation.gravity),
+                         deck_temperature_shape(physics))  # fmt: skip
+    built = simulate_batch(conditions, shared, lambda n: None)
+    assert built.outputs.shape[1] == ds["n_steps"]
+    rebuilt = []
+    for row in range(len(conditions)):
+        peak = condition_ranges(built.inputs[row], built.outputs[row])["peak"]
+        rebuilt.append([peak[name] for name in sorted(peak)])
+    deviation = fingerprint_deviation(ds["fingerprint"], rebuilt)
+    assert deviation <= 1e-6, deviation
+
+    predictor = model.predictor()
+    x_te, y_te = built.inputs[test], built.outputs[test]
+    pred = np.stack([predictor.run(x) for x in x_te])
+    acc = accuracy_report(pred, y_te, OUTPUT_FEATURES)
     table = _readme_table()
     for name in OUTPUTS:
         r = np.array([s[name]["r"] for s in acc["per_sample"]])
@@ -61,4 +73,5 @@ def test_the_bundled_model_is_what_the_readme_says(tmp_path: Path) -> None:
         assert round(float(r.mean()), 4) == r_mean, (name, r.mean())
         point = acc["pointwise"][name]
         assert round(point["within_5pct"], 3) == w5 and round(point["within_10pct"], 3) == w10
-    assert all(t["met"] for t in report["lstm"]["targets"].values()), report["lstm"]["targets"]
+    targets = check_targets(acc)
+    assert all(t["met"] for t in targets.values()), targets
