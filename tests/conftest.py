@@ -95,6 +95,11 @@ REALTIME_FILES = frozenset(
 SCHED_FIFO threads: they run in :data:`REALTIME_GROUP` too."""
 REALTIME_GROUP = "realtime"
 """The xdist group of every test that starts real-time processes or threads."""
+OFF_CLOCK = "off_clock"
+"""The mark of a file whose runs use no real-time settings (``rt.profile = "off"``, no
+SCHED_FIFO, no mlockall) and a deadline policy that no miss ends or degrades: its verdicts do
+not depend on the clock's timing, so it runs beside the real-time group, where its processes
+are one more ordinary load that the group's SCHED_FIFO threads preempt."""
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
@@ -102,9 +107,11 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     its tests in their order (module fixtures and a file's sequence hold as in one process), and
     every test that runs against the clock (the ``zenoh`` mark, :data:`REALTIME_FILES`) runs in
     one group: never two real-time runs at once, each beside at most one other worker's
-    ordinary test, as on a machine with one busy process."""
+    ordinary test, as on a machine with one busy process. A test marked :data:`OFF_CLOCK` is
+    ordinary: its runs have no real-time settings and a loose policy."""
     root = Path(str(config.rootpath))
     for item in items:
         rel = item.path.relative_to(root).as_posix()
         realtime = item.get_closest_marker("zenoh") is not None or rel in REALTIME_FILES
+        realtime = realtime and item.get_closest_marker(OFF_CLOCK) is None
         item.add_marker(pytest.mark.xdist_group(REALTIME_GROUP if realtime else rel))

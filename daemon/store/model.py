@@ -32,10 +32,10 @@ from daemon.store.manifest import read_json_object
 from substructures.features import FEATURE_UNITS, feature_layout
 from substructures.lstm.architecture import LstmArchitecture
 from substructures.lstm.normalisation import Normalisation
-from substructures.lstm.predictor import StatefulPredictor
 
 if TYPE_CHECKING:
     from substructures.lstm.network import LstmNet
+    from substructures.lstm.predictor import StatefulPredictor
 
 __all__ = [
     "BUNDLED_MODELS",
@@ -177,6 +177,10 @@ class ModelArtifact:
 
     def predictor(self) -> StatefulPredictor:
         """A fresh real-time stateful predictor (NumPy)."""
+        # imported here: the predictor's kernels import numba (0.4 s), and every command and
+        # node that checks a configuration imports this module for the bundled models' names
+        from substructures.lstm.predictor import StatefulPredictor
+
         return StatefulPredictor(self.architecture, self.arrays, self.normalisation)
 
     def network(self) -> LstmNet:

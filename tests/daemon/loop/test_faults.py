@@ -69,7 +69,9 @@ def _check(res: CaseResult) -> None:
     assert res.passed, json.dumps(res.as_dict(), indent=2, default=str)
 
 
-pytestmark = pytest.mark.zenoh
+# the runs of fault_config: rt.profile off, a policy no miss ends (the cases are about
+# faults), so the file runs beside the real-time group (tests/conftest.py)
+pytestmark = [pytest.mark.zenoh, pytest.mark.off_clock]
 
 
 def test_flooding_every_process_leaves_the_run_untouched(tmp_path: Path) -> None:

@@ -122,13 +122,13 @@ def test_startup_is_refused_until_every_node_is_up(tmp_path: Path) -> None:
     # a node started elsewhere shares the run's key from a file
     key = write_key_file(tmp_path / "run.key")
     cfg = _cfg(
-        loop={"spawn": ["numerical", "controller"], "startup_timeout_s": 8.0, "key_file": str(key)},
+        loop={"spawn": ["numerical", "controller"], "startup_timeout_s": 4.0, "key_file": str(key)},
         zenoh={"listen": [listen]},
     )
     res = run_loop(cfg, record=False)
     assert res.exit_code == 3
     msg = res.outcome.message
-    assert "not every node came up within 8 s: missing" in msg and msg.endswith("rig")
+    assert "not every node came up within 4 s: missing" in msg and msg.endswith("rig")
     assert res.outcome.steps_ticked == 0
     # the same run with the rig started by hand, as on another machine (rths node)
     cfg_file = tmp_path / "c.json"

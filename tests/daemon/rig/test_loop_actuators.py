@@ -1,5 +1,7 @@
 """The shipped hardware configs against the actuators labs have: deploy/rig-udp.toml and
-deploy/rig-openfresco.toml, as shipped but for the run's length and the miss policy, complete
+deploy/rig-openfresco.toml, as shipped but for the run's length, the miss policy and the
+real-time settings (none: the loop's numerics do not depend on them, and without them the
+file runs beside the suite's real-time group), complete
 the whole loop (node processes, supervisor, MCAP) against a rig packed by hand
 (tests/support/hand_rigs.py) whose actuator has no lag, the benchmark's lag, or 50 ms of lag,
 with no interlock trip; and a rig whose velocity channel is a constant zero is named in the
@@ -18,7 +20,7 @@ from daemon.loop.launcher import run_loop
 from daemon.loop.report import summary
 from tests.support import hand_rigs
 
-pytestmark = pytest.mark.zenoh
+pytestmark = [pytest.mark.zenoh, pytest.mark.off_clock]
 
 DEPLOY = Path(__file__).resolve().parents[3] / "deploy"
 SHIPPED = {"udp": "rig-udp.toml", "openfresco": "rig-openfresco.toml"}
@@ -27,7 +29,8 @@ DURATION_S = 3.0
 
 def _shipped(protocol: str, port: int) -> RthsConfig:
     """The shipped config aimed at ``port``, shortened, its miss policy relaxed (this shared VM
-    misses deadlines; these tests are about the actuator), everything else as shipped."""
+    misses deadlines; these tests are about the actuator) and its real-time settings off,
+    everything else as shipped."""
     data: dict[str, Any] = load_config(DEPLOY / SHIPPED[protocol]).model_dump(mode="json")
     data["loop"].update(
         {
@@ -38,6 +41,8 @@ def _shipped(protocol: str, port: int) -> RthsConfig:
             "hang_steps": None,
         }
     )
+    data["rt"] = {**data["rt"], "profile": "off", "fifo_priority": None, "mlockall": False,
+                  "keep_awake": False, "affinity": {}}  # fmt: skip
     data["rig"][protocol]["port"] = port
     data["rig"]["interlock"]["watchdog_steps"] = 100  # the peer is starved now and then
     return config_from_mapping(data)
