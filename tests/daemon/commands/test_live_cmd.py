@@ -40,11 +40,17 @@ def _env() -> dict[str, str]:
     return dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
 
 
-def _run_config(tmp_path: Path, duration_s: float = 1.0, **zenoh: Any) -> Path:
+def _run_config(
+    tmp_path: Path, duration_s: float = 1.0, approach_m: float | None = None, **zenoh: Any
+) -> Path:
     """A second (``duration_s``) of the crossing on the simply supported bridge with the physics
-    backend (fast to start), a deadline policy that never aborts on a loaded machine."""
+    backend (fast to start), a deadline policy that never aborts on a loaded machine;
+    ``approach_m``: each approach's length (m), for a run longer than the route's 4.5 s."""
+    bridge: dict[str, Any] = {"kind": "simply_supported"}
+    if approach_m is not None:
+        bridge["approach_length"] = approach_m
     cfg = {
-        "bridge": {"kind": "simply_supported"},
+        "bridge": bridge,
         "numerical": {"backend": "physics"},
         "loop": {
             "duration_s": duration_s, "abort_consecutive": 100_000, "abort_ratio": 1.0,
@@ -194,7 +200,7 @@ def test_echo_finds_a_default_run_without_connect(tmp_path: Path, capsys) -> Non
     finds it with no --connect and prints consecutive steps, one line each or one field. The
     run is long enough for the second echo to find it after the first has ended, on a loaded
     machine too."""
-    cfg = _run_config(tmp_path, duration_s=4.0)
+    cfg = _run_config(tmp_path, duration_s=8.0, approach_m=300.0)  # the route: 9 s
     run = subprocess.Popen(
         [*CLI, "run", "-c", str(cfg), "--record", str(tmp_path / "a.mcap")], cwd=tmp_path,
         env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,

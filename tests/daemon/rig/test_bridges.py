@@ -45,7 +45,10 @@ def test_same_plant_zero_latency_matches_virtual(
     emulator: RigEmulator, numerical: PhysicsBackend, bridge_config: Any
 ) -> None:
     variant = emulator.variant  # type: ignore[attr-defined]
-    cfg = bridge_config(variant, emulator.address[1])
+    # a reply waited for up to 1 s: the chain is not clocked, and whether an answer comes
+    # within 50 ms is this machine's (beside two busy processes one of 500 did not), not the
+    # protocol's, which this test is about
+    cfg = bridge_config(variant, emulator.address[1], reply_timeout_ms=1000.0)
     virtual = run_chain(
         config_from_mapping({"rig": {"law_timing": "causal"}}), N, numerical=numerical
     )
