@@ -58,6 +58,10 @@ class _Plant:
         self.dt = float(cfg.simulation.dt)
         assert abs(self.dt - dt) < 1e-12, (self.dt, dt)
         self.x = self.v = self.force = self.current = 0.0
+        # the kernels compiled (or loaded from the cache) now, not at the first command
+        self.physics.sim.force_at(0.0, 0.0, 0.0)
+        self.physics.step(0.0, 0.0)
+        self.physics.reset()
 
     def step(self, u: float, current: float) -> None:
         p = self.physics
@@ -87,7 +91,10 @@ def recv_exactly(conn: socket.socket, n: int) -> bytes:
 
 def _as_hardware() -> None:
     """A rig's own controller is not slowed by the host's other load: this process at
-    SCHED_FIFO 60, above the loop's priorities, where the machine permits it."""
+    SCHED_FIFO 60, above the loop's priorities, where the machine permits it. Called once the
+    plant is built and its kernels loaded: a second of imports and compiling at that priority
+    would hold a core from a real-time run beside it (off-clock tests run beside the real-time
+    group; the suspected cause of such runs falling silent for 0.5-0.84 s, "numerical hung")."""
     import os
 
     with contextlib.suppress(AttributeError, OSError):
@@ -95,8 +102,8 @@ def _as_hardware() -> None:
 
 
 def _serve_udp(actuator: str, dt: float, ready: Any, velocity: bool) -> None:
+    plant = _Plant(actuator, dt)  # built (imports, kernels) before it outranks the loop
     _as_hardware()
-    plant = _Plant(actuator, dt)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
     ready.put(sock.getsockname()[1])
@@ -120,8 +127,8 @@ def _serve_udp(actuator: str, dt: float, ready: Any, velocity: bool) -> None:
 
 
 def _serve_generic_tcp(actuator: str, dt: float, ready: Any, velocity: bool) -> None:
+    plant = _Plant(actuator, dt)  # built (imports, kernels) before it outranks the loop
     _as_hardware()
-    plant = _Plant(actuator, dt)
     srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     srv.bind(("127.0.0.1", 0))
     srv.listen(1)
