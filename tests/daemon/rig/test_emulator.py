@@ -156,8 +156,11 @@ def test_added_latency_shows_in_the_round_trip(bridge_config: Any) -> None:
     emu = RigEmulator(
         RthsConfig(), "udp", port=0, latency_s=3e-3, jitter_s=1e-3, seed=3, watchdog_s=5.0
     )
-    with emu:  # a 10 ms deadline the 3-4 ms round trip fits in (the link check refuses it else)
-        b = _udp_bridge(bridge_config, emu.address[1], loop={"rate_hz": 100.0})
+    # a 50 ms deadline, which the 3-4 ms round trip fits in with room for a loaded machine's
+    # delays of the emulator's thread (the link check refuses a rig slower than the deadline;
+    # at 10 ms, beside two busy processes, it once did)
+    with emu:
+        b = _udp_bridge(bridge_config, emu.address[1], loop={"rate_hz": 20.0})
         assert b.probe_rtt_s is not None and b.probe_rtt_s >= 3e-3
         _drive(b, 30)
         rtt = b.stats.rtt_sum_ns / b.stats.replies / 1e6
