@@ -58,10 +58,6 @@ class _Plant:
         self.dt = float(cfg.simulation.dt)
         assert abs(self.dt - dt) < 1e-12, (self.dt, dt)
         self.x = self.v = self.force = self.current = 0.0
-        # the kernels compiled (or loaded from the cache) now, not at the first command
-        self.physics.sim.force_at(0.0, 0.0, 0.0)
-        self.physics.step(0.0, 0.0)
-        self.physics.reset()
 
     def step(self, u: float, current: float) -> None:
         p = self.physics

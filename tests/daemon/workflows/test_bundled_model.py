@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from daemon.config.root import config_from_mapping
-from daemon.store.dataset import fingerprint_deviation
+from daemon.store.dataset import dataset_fingerprint, fingerprint_deviation
 from daemon.store.model import default_model_path, load_model
 from daemon.workflows.dataset_build import BatchInputs, condition_ranges, physics_of, simulate_batch
 from daemon.workflows.evaluation import check_targets
@@ -54,10 +54,8 @@ def test_the_bundled_model_is_what_the_readme_says() -> None:
                          deck_temperature_shape(physics))  # fmt: skip
     built = simulate_batch(conditions, shared, lambda n: None)
     assert built.outputs.shape[1] == ds["n_steps"]
-    rebuilt = []
-    for row in range(len(conditions)):
-        peak = condition_ranges(built.inputs[row], built.outputs[row])["peak"]
-        rebuilt.append([peak[name] for name in sorted(peak)])
+    records = [condition_ranges(x, y) for x, y in zip(built.inputs, built.outputs, strict=True)]
+    rebuilt = dataset_fingerprint({"conditions": records})  # as a manifest's records give it
     deviation = fingerprint_deviation(ds["fingerprint"], rebuilt)
     assert deviation <= 1e-6, deviation
 
