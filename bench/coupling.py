@@ -21,7 +21,12 @@ design choice, and is judged against the reference of the same condition:
   lead does not excite the plant's modes (the ATS adapts on the filtered plant);
 - ``predictor``: F_ss extrapolated linearly over the hold, 2·F(k−1) − F(k−2), in the hybrid and
   in its reference (what the hold itself costs: ``predictor_reference`` is that reference
-  against the held one).
+  against the held one);
+- ``force_correction``: the measured force corrected for the tracking error with the damper's
+  nominal tangent, F_m + c0(I)·(v_t − v_m) + k0·(x_t − x_m) (``[damper]``'s c0a, c0b, k0 at the
+  coil current in effect), as force correction does for a stiffness specimen (Nakashima &
+  Masaoka 1999, with the initial stiffness); the Dahl term Fd(I)·z is left as measured, since
+  correcting it would need the damper's own state, i.e. the model the test replaces.
 
 Reported per variant: J3 (peak error, %) of a_body and u_ss, the RMS level error (%) of u_ss,
 F_ss and a_body, and J2/J4/J6 (%).
@@ -72,6 +77,7 @@ VARIANTS = (
     "law_on_target",
     "notch",
     "lowpass",
+    "force_correction",
 )
 
 
@@ -92,6 +98,27 @@ class _PathRig(VirtualRig):
     def _current(self, cmd: RigCommand, u: float) -> float:
         self._cmd = cmd
         return super()._current(cmd, u)
+
+
+class _CorrectedRig(VirtualRig):
+    """The virtual rig reporting the force corrected by the damper's nominal tangent."""
+
+    def __init__(self, cfg: RthsConfig) -> None:
+        super().__init__(cfg)
+        self._cmd = RigCommand()
+        self._damper = cfg.damper
+
+    def _current(self, cmd: RigCommand, u: float) -> float:
+        self._cmd = cmd
+        return super()._current(cmd, u)
+
+    def _measure(self, x_m: float, v_m: float, force: float, flags: int) -> None:
+        super()._measure(x_m, v_m, force, flags)
+        p, cmd = self._damper, self._cmd
+        c0 = p.c0a + p.c0b * self.sim.current  # N·s/m at the current in effect
+        x, v, f_m, i, fl = self._values  # the load cell's reading, corrected after it
+        f_m += c0 * (cmd.v_t - v_m) + p.k0 * (cmd.x_t - x_m)
+        self._values = (x, v, f_m, i, fl)
 
 
 class _TargetLawRig(VirtualRig):
@@ -223,6 +250,8 @@ def run_group(
                 rig = _FilteredRig(cfg, "lowpass", 40.0, 1.0 / math.sqrt(2.0))
             elif v == "law_on_target":
                 rig = _TargetLawRig(cfg)
+            elif v == "force_correction":
+                rig = _CorrectedRig(cfg)
             elif v == "no_ats":
                 run_cfg = _with(
                     cfg, controller={"compensator": "ats"}, **{"controller.ats": {"enabled": False}}

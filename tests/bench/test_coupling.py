@@ -1,0 +1,52 @@
+"""bench/coupling.py: each path of the coupling error alone in the offline twin. The physics
+loop with both paths exact is its reference (every error 0), and the force-correction lever
+adds the damper's nominal tangent times the tracking error to what the load cell read."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from daemon.config.root import RthsConfig
+from daemon.lifecycle import ReturnType
+from daemon.rig.interface import RigCommand
+from daemon.rig.virtual import VirtualRig
+from tests.support.bench_scripts import load_script
+
+coupling = load_script("coupling")
+
+
+def test_the_physics_loop_with_both_paths_exact_is_its_reference(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    argv = ["--backends", "physics", "--temperatures", "-27", "--steps", "400"]
+    variants = "hybrid,exact_both,force_correction"
+    assert coupling.main([*argv, "--variants", variants, "--json"]) == 0
+    (row,) = json.loads(capsys.readouterr().out)["conditions"]
+    got = row["variants"]
+    assert list(got) == variants.split(",")
+    assert all(abs(v) < 1e-9 for v in got["exact_both"].values()), got["exact_both"]
+    assert got["hybrid"]["j3_a_body_pct"] > 0.01  # the loop itself is not its reference
+    assert got["force_correction"] != got["hybrid"]  # the lever changes the loop
+
+
+def test_the_force_correction_adds_the_nominal_tangent_times_the_tracking_error() -> None:
+    cfg = RthsConfig()
+    plain, corrected = VirtualRig(cfg), coupling._CorrectedRig(cfg)
+    for rig in (plain, corrected):
+        assert rig.configure() is ReturnType.OK and rig.activate() is ReturnType.OK
+    p, dt = cfg.damper, cfg.step_dt
+    errors = []
+    for k in range(300):
+        w_t = 2 * np.pi * 2.0 * k * dt  # 4 mm at 2 Hz
+        x_t, v_t = 4e-3 * np.sin(w_t), 4e-3 * 2 * np.pi * 2.0 * np.cos(w_t)
+        cmd = RigCommand(step=k, u_c=x_t, x_t=x_t, v_t=v_t, v_body=0.05, v_bogie=0.01)
+        assert plain.exchange(cmd) is ReturnType.OK and corrected.exchange(cmd) is ReturnType.OK
+        a, b = plain.state, corrected.state
+        assert (a.x_m, a.v_m, a.current) == (b.x_m, b.v_m, b.current)  # the same rig under it
+        tangent = (p.c0a + p.c0b * a.current) * (v_t - a.v_m) + p.k0 * (x_t - a.x_m)
+        assert b.force == pytest.approx(a.force + tangent, rel=1e-12, abs=1e-9)
+        errors.append(abs(v_t - a.v_m))
+    assert max(errors) > 1e-3  # the uncompensated plant lags: there was an error to correct
