@@ -29,7 +29,11 @@ design choice, and is judged against the reference of the same condition:
   correcting it would need the damper's own state, i.e. the model the test replaces.
 
 Reported per variant: J3 (peak error, %) of a_body and u_ss, the RMS level error (%) of u_ss,
-F_ss and a_body, and J2/J4/J6 (%).
+F_ss and a_body, and J2/J4/J6 (%). For the ``hybrid`` variant, where its error lies: the RMS
+of the F_ss and a_body errors in frequency bands beside the reference's own (``BANDS_HZ``), and
+the share of each error within ±10 ms of a reversal of the reference's stroke velocity
+(:func:`~substructures.controller.metrics.reversal_share`), where the MR damper's force turns
+over.
 
 Example::
 
@@ -39,6 +43,7 @@ Example::
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import math
 import sys
@@ -65,6 +70,7 @@ from daemon.loop.chain import ChainResult, accuracy, run_chain  # noqa: E402
 from daemon.loop.steps import LstmBackend, PhysicsBackend  # noqa: E402
 from daemon.rig.interface import RigCommand  # noqa: E402
 from daemon.rig.virtual import VirtualRig  # noqa: E402
+from substructures.controller.metrics import band_rms, reversal_share  # noqa: E402
 
 VARIANTS = (
     "hybrid",
@@ -79,6 +85,10 @@ VARIANTS = (
     "lowpass",
     "force_correction",
 )
+BANDS_HZ = (0.0, 2.0, 5.0, 10.0, 20.0, 50.0)
+"""Lower edges of the bands the hybrid's errors are split into (Hz); the last ends at Nyquist."""
+REVERSAL_WINDOW_S = 0.01
+"""Half-width of the window about a stroke-velocity reversal (s)."""
 
 
 class _PathRig(VirtualRig):
@@ -208,6 +218,23 @@ def _score(hyb: ChainResult, ref: ChainResult, dt: float) -> dict[str, Any]:
     }
 
 
+def where(hyb: ChainResult, ref: ChainResult, dt: float) -> dict[str, Any]:
+    """Where the hybrid's F_ss and a_body errors lie: by band and about the reversals."""
+    n = hyb.a_body.size
+    edges = [*BANDS_HZ, 0.5 / dt]
+    v_ref = ref.v_body[:n] - ref.v_bogie[:n]  # the reference's stroke velocity (m/s)
+    out: dict[str, Any] = {"bands_hz": edges}
+    for name, unit in (("f_ss", "n"), ("a_body", "m_s2")):
+        y, e = getattr(ref, name)[:n], getattr(hyb, name) - getattr(ref, name)[:n]
+        r = reversal_share(e, v_ref, dt, REVERSAL_WINDOW_S)
+        out[name] = {
+            f"reference_rms_{unit}": band_rms(y, dt, edges).tolist(),
+            f"error_rms_{unit}": band_rms(e, dt, edges).tolist(),
+            "at_reversals": r._asdict(),
+        }
+    return out
+
+
 def run_group(
     cfg_data: dict[str, Any],
     backends: list[str],
@@ -216,8 +243,10 @@ def run_group(
     rate_hz: float,
     steps: int | None,
     variants: list[str],
+    compensator: str | None = None,
 ) -> list[dict[str, Any]]:
-    """Every variant at one (law, temperature, rate) for each backend."""
+    """Every variant at one (law, temperature, rate) for each backend (``compensator``: ats or
+    amb instead of the config's)."""
     cond = Condition.of(cfg_data, "coupling", law, delta_t, rate_hz, steps)
     dt = cond.ref_cfg.step_dt
     ref = cond.reference()
@@ -227,6 +256,9 @@ def run_group(
     rows = []
     for name in backends:
         cfg, num, m, row = cond.backend(name)
+        if compensator is not None:
+            cfg = _with(cfg, controller={"compensator": compensator})
+        row["compensator"] = cfg.controller.compensator
         row["variants"] = {}
         t0 = time.perf_counter()
         for v in variants:
@@ -262,6 +294,8 @@ def run_group(
                 run_cfg = config_from_mapping(d, "coupling")
             hyb = run_chain(run_cfg, m, numerical=num, rig=rig)
             row["variants"][v] = _score(hyb, ref, dt)
+            if v == "hybrid":
+                row["where"] = where(hyb, ref, dt)
         row["wall_s"] = time.perf_counter() - t0
         rows.append(row)
     return rows
@@ -275,6 +309,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--temperatures", default="-27", help="ΔT (°C) list or 'all' (default -27)")
     ap.add_argument("--rate", help="loop rates (Hz), e.g. 500,1000 (default: the config's)")
     ap.add_argument("--variants", default=",".join(VARIANTS), help="which variants (default all)")
+    ap.add_argument(
+        "--compensator", choices=("ats", "amb"), help="delay compensator (default: the config's)"
+    )
     ap.add_argument("--steps", type=int, help="steps (default: the whole route)")
     ap.add_argument("--workers", type=int, default=1, help="processes (default 1)")
     ap.add_argument("--json", action="store_true")
@@ -291,7 +328,9 @@ def main(argv: list[str] | None = None) -> int:
     rates = _floats(args.rate, "--rate") if args.rate else [cfg.simulation.output_rate_hz]
     data = cfg.model_dump(mode="json")
     groups = [(law, t, r) for r in rates for law in laws for t in temps]
-    rows = run_groups(run_group, (data, backends), groups, (args.steps, variants), args.workers)
+    rows = run_groups(
+        run_group, (data, backends), groups, (args.steps, variants, args.compensator), args.workers
+    )
     out = {"config": str(args.config or "bundled defaults"), "conditions": rows}
     out["wall_s"] = time.perf_counter() - t0
     if args.json:
@@ -308,6 +347,33 @@ def main(argv: list[str] | None = None) -> int:
                 f"{s['j3_a_body_pct']:7.2f} {s['j3_u_ss_pct']:7.2f} {s['rms_u_ss_pct']:+8.2f} "
                 f"{s['rms_f_ss_pct']:+8.2f} {s['rms_a_body_pct']:+8.2f} {s['J2_pct']:6.2f} "
                 f"{s['J4_pct']:6.2f} {s['J6_pct']:6.2f}"
+            )
+    rows = [r for r in rows if "where" in r]
+    if not rows:
+        return 0
+    print(
+        "\nwhere the hybrid's error lies: its rms in each band / the reference's own there, and "
+        f"its share within ±{REVERSAL_WINDOW_S * 1e3:.0f} ms of a stroke-velocity reversal"
+    )
+    edges = rows[0]["where"]["bands_hz"]
+    bands = [f"{lo:g}-{hi:g} Hz" for lo, hi in itertools.pairwise(edges)]
+    print(
+        f"{'backend':8s} {'ΔT °C':>6s} {'comp':4s} {'':6s} "
+        + " ".join(f"{b:>15s}" for b in bands)
+        + f" {'time %':>7s} {'energy %':>8s} {'top50 %':>7s}"
+    )
+    for r in rows:
+        w = r["where"]
+        for name, unit in (("f_ss", "n"), ("a_body", "m_s2")):
+            d = w[name]
+            cells = " ".join(
+                f"{e:7.3g}/{y:<7.3g}"
+                for e, y in zip(d[f"error_rms_{unit}"], d[f"reference_rms_{unit}"], strict=True)
+            )
+            a = d["at_reversals"]
+            print(
+                f"{r['backend']:8s} {r['temperature_degc']:6.1f} {r['compensator']:4s} {name:6s} "
+                f"{cells} {a['time'] * 100:7.1f} {a['energy'] * 100:8.1f} {a['largest'] * 100:7.0f}"
             )
     return 0
 

@@ -22,8 +22,10 @@ from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
     "BENCHMARK_CRITERIA",
+    "ReversalShare",
     "SwitchTiming",
     "TrackingMetrics",
+    "band_rms",
     "benchmark_criteria",
     "cross_correlation_delay",
     "fitted_delay",
@@ -31,6 +33,7 @@ __all__ = [
     "nstd_error",
     "peak_error",
     "peak_value_error",
+    "reversal_share",
     "rms_value_error",
     "switch_times",
     "switching_timing",
@@ -397,4 +400,79 @@ def switching_timing(
         bias=float(e.mean()) if e.size else nan,
         mean_abs=float(np.abs(e).mean()) if e.size else nan,
         p95_abs=float(np.percentile(np.abs(e), 95)) if e.size else nan,
+    )
+
+
+def band_rms(signal: ArrayLike, dt: float, edges_hz: ArrayLike) -> FloatArray:
+    """RMS of ``signal`` (its mean removed) in each frequency band [f_i, f_i+1) (Hz).
+
+    From the DFT by Parseval: over bands that cover 0 Hz to Nyquist the squares sum to the
+    signal's variance. ``edges_hz`` ascending; the last band includes its upper edge.
+    """
+    x = np.asarray(signal, dtype=np.float64).ravel()
+    edges = np.asarray(edges_hz, dtype=np.float64).ravel()
+    if not dt > 0:
+        raise ValueError(f"dt must be positive, got {dt}")
+    if x.size < 2 or not np.all(np.isfinite(x)):
+        raise ValueError("signal needs at least 2 finite samples")
+    if edges.size < 2 or np.any(np.diff(edges) <= 0) or edges[0] < 0:
+        raise ValueError(f"band edges must ascend from ≥ 0 Hz, got {edges.tolist()}")
+    n = x.size
+    spec = np.abs(np.fft.rfft(x - x.mean())) ** 2
+    spec[1:] *= 2.0  # one-sided: each bin but DC (and Nyquist, below) stands for two
+    if n % 2 == 0:
+        spec[-1] /= 2.0
+    f = np.fft.rfftfreq(n, dt)
+    out = np.empty(edges.size - 1)
+    for i in range(out.size):
+        hi = f <= edges[i + 1] if i == out.size - 1 else f < edges[i + 1]
+        out[i] = np.sqrt(spec[(f >= edges[i]) & hi].sum()) / n
+    return out
+
+
+class ReversalShare(NamedTuple):
+    """How much of an error lies around the reversals of a velocity; fractions (-)."""
+
+    reversals: int
+    """Sign changes of the velocity (-)."""
+    time: float
+    """Fraction of the samples within the window of a reversal (-)."""
+    energy: float
+    """Fraction of the error's energy (sum of squares) in those samples (-)."""
+    largest: float
+    """Fraction of the ``largest`` largest |errors| in those samples (-)."""
+
+
+def reversal_share(
+    error: ArrayLike, velocity: ArrayLike, dt: float, window: float = 0.01, largest: int = 50
+) -> ReversalShare:
+    """The share of ``error`` within ±``window`` (s) of a sign change of ``velocity``.
+
+    An MR damper's force turns over where its stroke velocity changes sign (the Dahl term
+    Fd(I)·z goes from one side to the other within a stroke of about 1/σ): an error made of the
+    timing of those turns lies there, ``energy`` well above ``time``; an error spread over the
+    run has ``energy`` ≈ ``time``.
+    """
+    e = np.asarray(error, dtype=np.float64).ravel()
+    v = np.asarray(velocity, dtype=np.float64).ravel()
+    if e.shape != v.shape or e.size < 2:
+        raise ValueError(f"error and velocity need the same ≥ 2 samples, got {e.size}, {v.size}")
+    if not (dt > 0 and window >= 0 and largest >= 1):
+        raise ValueError(f"dt > 0, window ≥ 0 s and largest ≥ 1, got {dt}, {window}, {largest}")
+    pos = v > 0.0  # a velocity at exactly 0 (at rest) counts as not positive
+    flips = np.flatnonzero(pos[1:] != pos[:-1])
+    w = round(window / dt)
+    near = np.zeros(e.size, dtype=bool)
+    if flips.size:  # a flip between k and k+1 marks k − w … k + 1 + w
+        marks = np.zeros(e.size + 1, dtype=np.int64)
+        np.add.at(marks, np.maximum(flips - w, 0), 1)
+        np.add.at(marks, np.minimum(flips + 2 + w, e.size), -1)
+        near = np.cumsum(marks[:-1]) > 0
+    total = float(np.sum(e * e))
+    top = np.argsort(-np.abs(e), kind="stable")[: min(largest, e.size)]
+    return ReversalShare(
+        reversals=int(flips.size),
+        time=float(near.mean()),
+        energy=float(np.sum(e[near] ** 2) / total) if total > 0 else 0.0,
+        largest=float(near[top].mean()),
     )

@@ -22,14 +22,23 @@ def test_the_physics_loop_with_both_paths_exact_is_its_reference(
     capsys: pytest.CaptureFixture[str],
 ) -> None:
     argv = ["--backends", "physics", "--temperatures", "-27", "--steps", "400"]
+    argv += ["--compensator", "amb"]
     variants = "hybrid,exact_both,force_correction"
     assert coupling.main([*argv, "--variants", variants, "--json"]) == 0
     (row,) = json.loads(capsys.readouterr().out)["conditions"]
+    assert row["compensator"] == "amb"
     got = row["variants"]
     assert list(got) == variants.split(",")
     assert all(abs(v) < 1e-9 for v in got["exact_both"].values()), got["exact_both"]
     assert got["hybrid"]["j3_a_body_pct"] > 0.01  # the loop itself is not its reference
     assert got["force_correction"] != got["hybrid"]  # the lever changes the loop
+    w = row["where"]  # where the hybrid's error lies, by band and about the reversals
+    assert w["bands_hz"] == [*coupling.BANDS_HZ, 250.0]
+    for name, unit in (("f_ss", "n"), ("a_body", "m_s2")):
+        err, ref = w[name][f"error_rms_{unit}"], w[name][f"reference_rms_{unit}"]
+        assert len(err) == len(ref) == len(coupling.BANDS_HZ) and sum(ref) > 0 and sum(err) > 0
+        rev = w[name]["at_reversals"]
+        assert rev["reversals"] > 0 and all(0.0 <= rev[k] <= 1.0 for k in ("time", "energy"))
 
 
 def test_the_force_correction_adds_the_nominal_tangent_times_the_tracking_error() -> None:

@@ -5,6 +5,7 @@ import pytest
 
 from substructures.controller.metrics import (
     BENCHMARK_CRITERIA,
+    band_rms,
     benchmark_criteria,
     cross_correlation_delay,
     fitted_delay,
@@ -12,6 +13,7 @@ from substructures.controller.metrics import (
     nstd_error,
     peak_error,
     peak_value_error,
+    reversal_share,
     rms_value_error,
     switch_times,
     switching_timing,
@@ -173,3 +175,33 @@ def test_switching_timing_measures_a_late_law_and_its_chatter() -> None:
     assert m.matched == 0.5 and m.spurious == 0.0
     with pytest.raises(ValueError, match="never switches"):
         switching_timing(np.zeros(10), ref[:10], DT)
+
+
+def test_band_rms_finds_each_tone_in_its_band_and_the_bands_sum_to_the_variance() -> None:
+    dt = 0.002
+    t = np.arange(5000) * dt  # 10 s: each tone a whole number of periods
+    x = 0.5 + 3.0 * np.sin(2 * np.pi * 4.0 * t) + 1.0 * np.sin(2 * np.pi * 60.0 * t)
+    got = band_rms(x, dt, [0, 2, 10, 50, 250])
+    want = [0.0, 3.0 / np.sqrt(2), 0.0, 1.0 / np.sqrt(2)]  # the mean is not in any band
+    np.testing.assert_allclose(got, want, atol=1e-9)
+    noise = np.random.default_rng(0).standard_normal(4001)  # odd length, every bin
+    assert np.sum(band_rms(noise, dt, [0, 7, 100, 250]) ** 2) == pytest.approx(np.var(noise))
+    with pytest.raises(ValueError, match="ascend"):
+        band_rms(x, dt, [10, 2])
+
+
+def test_reversal_share_tells_an_error_at_the_reversals_from_one_spread_over_the_run() -> None:
+    dt = 0.002
+    t = np.arange(2500) * dt
+    v = np.cos(2 * np.pi * 1.0 * t)  # reverses at 0.25, 0.75 … 4.75 s: 10 sign changes
+    at_turns = np.where(np.abs(v) < 0.05, 1.0, 0.0)  # an error only within 8 ms of a turn
+    spread = np.random.default_rng(1).standard_normal(t.size)
+    a = reversal_share(at_turns, v, dt, window=0.01)
+    b = reversal_share(spread, v, dt, window=0.01)
+    assert a.reversals == b.reversals == 10
+    # ±10 ms about each flip between samples k and k+1: k−5 … k+6, 12 samples of 2500
+    assert a.time == b.time == pytest.approx(10 * 12 / 2500)
+    assert a.energy == 1.0 and a.largest == 1.0
+    assert b.energy == pytest.approx(b.time, rel=0.3) and b.largest < 0.3
+    rest = reversal_share(spread, np.zeros_like(v), dt)  # a rig at rest never reverses
+    assert (rest.reversals, rest.time, rest.energy, rest.largest) == (0, 0.0, 0.0, 0.0)
