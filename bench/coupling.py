@@ -11,6 +11,8 @@ design choice, and is judged against the reference of the same condition:
 - ``hybrid``: the loop as it runs;
 - ``exact_stroke``: the damper sees x = u_ss (the displacement's tracking error off);
 - ``exact_velocity``: the damper sees v = v_body − v_bogie (the velocity's tracking error off);
+  in these, as in ``exact_both``, the rig still measures and reports the piston's x_m, v_m,
+  on which the compensator adapts;
 - ``exact_both``: both; the loop is then the reference (a check: every error 0);
 - ``no_ats``: the ATS off (the plant's lag uncompensated);
 - ``causal_law``: ``rig.law_timing = "causal"``, the law on measurements up to k−1;
@@ -92,18 +94,26 @@ REVERSAL_WINDOW_S = 0.01
 
 
 class _PathRig(VirtualRig):
-    """The virtual rig with the damper seeing the numerical stroke and/or its velocity."""
+    """The virtual rig with the damper seeing the numerical stroke and/or its velocity.
+
+    Only the damper: the rig still reports the piston's measured x_m and v_m, so the
+    compensator adapts on the actuator it drives (were it shown the exact stroke, it would
+    find a plant with no lag and drop its lead)."""
 
     def __init__(self, cfg: RthsConfig, *, stroke: bool, velocity: bool) -> None:
         super().__init__(cfg)
         self._cmd = RigCommand()
+        self._real = (0.0, 0.0)
         move = self.sim.move
 
         def exact_move(u_c: float, v_c: float = 0.0) -> tuple[float, float]:
-            x, v = move(u_c, v_c)
+            x, v = self._real = move(u_c, v_c)
             return (self._cmd.x_t if stroke else x), (self._cmd.v_t if velocity else v)
 
         self.sim.move = exact_move  # type: ignore[method-assign]
+
+    def _measure(self, x_m: float, v_m: float, force: float, flags: int) -> None:
+        super()._measure(*self._real, force, flags)  # the piston's, not the damper's
 
     def _current(self, cmd: RigCommand, u: float) -> float:
         self._cmd = cmd

@@ -1,6 +1,7 @@
 """bench/coupling.py: each path of the coupling error alone in the offline twin. The physics
-loop with both paths exact is its reference (every error 0), and the force-correction lever
-adds the damper's nominal tangent times the tracking error to what the load cell read."""
+loop whose damper sees the exact stroke and velocity is its reference (every response error 0)
+while the compensator still adapts on the piston it drives, and the force-correction lever adds
+the damper's nominal tangent times the tracking error to what the load cell read."""
 
 from __future__ import annotations
 
@@ -29,7 +30,13 @@ def test_the_physics_loop_with_both_paths_exact_is_its_reference(
     assert row["compensator"] == "amb"
     got = row["variants"]
     assert list(got) == variants.split(",")
-    assert all(abs(v) < 1e-9 for v in got["exact_both"].values()), got["exact_both"]
+    exact = got["exact_both"]
+    responses = ("j3_a_body_pct", "j3_u_ss_pct", "rms_u_ss_pct", "rms_f_ss_pct", "J6_pct")
+    assert all(abs(exact[k]) < 1e-9 for k in responses), exact
+    # the rig still reports the piston it drives: its tracking error is there, as in the hybrid
+    assert (
+        exact["J2_pct"] == pytest.approx(got["hybrid"]["J2_pct"], rel=0.5) and exact["J2_pct"] > 0
+    )
     assert got["hybrid"]["j3_a_body_pct"] > 0.01  # the loop itself is not its reference
     assert got["force_correction"] != got["hybrid"]  # the lever changes the loop
     w = row["where"]  # where the hybrid's error lies, by band and about the reversals
