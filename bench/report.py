@@ -20,6 +20,7 @@ values.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import platform
@@ -341,23 +342,45 @@ def render_conditions(r: dict[str, Any]) -> str:
 
 
 def render_coupling(r: dict[str, Any]) -> str:
-    """``bench/coupling.py --json``: the coupling error with one path of the loop made exact."""
-    rows = []
+    """``bench/coupling.py --json``: the coupling error with one path of the loop made exact,
+    and where the hybrid's error lies (by band, about the stroke velocity's reversals)."""
+    rows, where = [], []
     for c in r["conditions"]:
+        comp = c.get("compensator", "ats")
         for name, v in c["variants"].items():
             rows.append(
                 _condition(c)
-                + [name.replace("_", " ")]
+                + [comp, name.replace("_", " ")]
                 + [
                     fmt(v.get(k))
                     for k in ("j3_a_body_pct", "j3_u_ss_pct", "rms_u_ss_pct", "rms_f_ss_pct")
                 ]
             )
-    cols = ["backend", "law", "ΔT °C", "rate Hz", "variant", "J3 a_body %", "J3 u_ss %"]
-    cols += ["RMS u_ss %", "RMS F_ss %"]
-    return "Each variant makes one path of the loop exact or adds one lever:\n\n" + table(
-        cols, rows
-    )
+        w = c.get("where")
+        if w is None:
+            continue
+        for name, unit in (("f_ss", "n"), ("a_body", "m_s2")):
+            d, rev = w[name], w[name]["at_reversals"]
+            bands = [
+                f"{fmt(e)} / {fmt(y)}"
+                for e, y in zip(d[f"error_rms_{unit}"], d[f"reference_rms_{unit}"], strict=True)
+            ]
+            shares = [fmt(100 * rev[k]) for k in ("time", "energy", "largest")]
+            where.append([c["backend"], fmt(c["temperature_degc"]), comp, name, *bands, *shares])
+    cols = ["backend", "law", "ΔT °C", "rate Hz", "compensator", "variant", "J3 a_body %"]
+    cols += ["J3 u_ss %", "RMS u_ss %", "RMS F_ss %"]
+    out = "Each variant makes one path of the loop exact or adds one lever:\n\n" + table(cols, rows)
+    if where:
+        edges = r["conditions"][0]["where"]["bands_hz"]
+        cols = ["backend", "ΔT °C", "compensator", "error of"]
+        cols += [f"{fmt(lo)}–{fmt(hi)} Hz" for lo, hi in itertools.pairwise(edges)]
+        cols += ["time near a reversal %", "error energy there %", "50 largest there %"]
+        out += (
+            "\n\nWhere the hybrid's error lies: its RMS in each band / the reference's own there "
+            "(N for f_ss, m/s² for a_body), and the share of it within ±10 ms of a reversal of "
+            "the reference's stroke velocity:\n\n" + table(cols, where)
+        )
+    return out
 
 
 def render_plants(r: dict[str, Any]) -> str:

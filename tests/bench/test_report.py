@@ -160,7 +160,25 @@ def test_accuracy_over_conditions_and_the_coupling_split_have_their_tables(tmp_p
         "| physics | clipped | -27 | 500 | 1 | 2 | 3 | 4 | 5 | 6 | 7 | 8 | 9 | 24.6 | 12.6 |"
         in text
     )
-    assert "| physics | clipped | -27 | 500 | exact velocity | 0 | 0.01 | 0 | 0 |" in text
+    assert "| physics | clipped | -27 | 500 | ats | exact velocity | 0 | 0.01 | 0 | 0 |" in text
+    assert "Where the hybrid's error lies" not in text  # no hybrid row measured it
+
+
+def test_where_the_coupling_error_lies_has_its_table(tmp_path: Path) -> None:
+    cond = {"backend": "lstm", "law": "clipped", "temperature_degc": -14.0, "rate_hz": 500.0}
+    variant = {"j3_a_body_pct": 14.7, "j3_u_ss_pct": 2.35, "rms_u_ss_pct": -0.3, "rms_f_ss_pct": 0}
+    rev = {"reversals": 365, "time": 0.41, "energy": 0.817, "largest": 0.82}
+    where = {"bands_hz": [0.0, 20.0, 250.0]}
+    where["f_ss"] = {"error_rms_n": [18.5, 44.6], "reference_rms_n": [1180.0, 44.6],
+                     "at_reversals": rev}  # fmt: skip
+    where["a_body"] = {"error_rms_m_s2": [4.5e-4, 1e-3], "reference_rms_m_s2": [0.045, 1e-3],
+                       "at_reversals": rev}  # fmt: skip
+    c = {**cond, "compensator": "amb", "variants": {"hybrid": variant}, "where": where}
+    _write(tmp_path, "cpl", {"conditions": [c]})
+    text = report.render_report(tmp_path)
+    assert "| lstm | clipped | -14 | 500 | amb | hybrid | 14.7 | 2.35 | -0.3 | 0 |" in text
+    assert "| backend | ΔT °C | compensator | error of | 0–20 Hz | 20–250 Hz |" in text
+    assert "| lstm | -14 | amb | f_ss | 18.5 / 1 180 | 44.6 / 44.6 | 41 | 81.7 | 82 |" in text
 
 
 def test_accuracy_by_compensator_and_the_plant_set_have_their_tables(tmp_path: Path) -> None:
