@@ -37,9 +37,15 @@ the share of each error within ±10 ms of a reversal of the reference's stroke v
 (:func:`~substructures.controller.metrics.reversal_share`), where the MR damper's force turns
 over.
 
+``--convergence`` instead judges the monolithic reference against itself at 2× and 4× its
+rate (the coupling step halved and quartered, the physics sub-step kept), on the reference's
+own instants: how far the reference's own response moves with its step, against which a
+hybrid's error at that step can be read.
+
 Example::
 
     python bench/coupling.py --temperatures -27,0 --backends physics --json
+    python bench/coupling.py --convergence --temperatures all --json
 """
 
 from __future__ import annotations
@@ -72,7 +78,12 @@ from daemon.loop.chain import ChainResult, accuracy, run_chain  # noqa: E402
 from daemon.loop.steps import LstmBackend, PhysicsBackend  # noqa: E402
 from daemon.rig.interface import RigCommand  # noqa: E402
 from daemon.rig.virtual import VirtualRig  # noqa: E402
-from substructures.controller.metrics import band_rms, reversal_share  # noqa: E402
+from substructures.controller.metrics import (  # noqa: E402
+    band_rms,
+    peak_error,
+    reversal_share,
+    rms_value_error,
+)
 
 VARIANTS = (
     "hybrid",
@@ -245,6 +256,46 @@ def where(hyb: ChainResult, ref: ChainResult, dt: float) -> dict[str, Any]:
     return out
 
 
+RESPONSES = ("a_body", "u_ss", "v_body")
+"""The responses the convergence of the reference is judged on."""
+
+
+def _against(coarse: ChainResult, fine: ChainResult, stride: int) -> dict[str, float]:
+    """``coarse`` against ``fine`` sampled on the coarse instants (t_k = k·dt): J3 (%) of
+    each response and the RMS level error (%) of u_ss and F_ss."""
+    n = min(coarse.a_body.size, (fine.a_body.size + stride - 1) // stride)
+    out: dict[str, float] = {}
+    for name in RESPONSES:
+        y, yh = getattr(fine, name)[::stride][:n], getattr(coarse, name)[:n]
+        out[f"j3_{name}_pct"] = 100.0 * peak_error(y, yh)
+    for name in ("u_ss", "f_ss"):
+        y, yh = getattr(fine, name)[::stride][:n], getattr(coarse, name)[:n]
+        out[f"rms_{name}_pct"] = 100.0 * rms_value_error(y, yh)
+    return out
+
+
+def convergence_group(
+    cfg_data: dict[str, Any], law: str, delta_t: float, rate_hz: float, steps: int | None
+) -> list[dict[str, Any]]:
+    """The monolithic reference at ``rate_hz`` against itself at 2× and 4× the rate, and the
+    2× against the 4× (whether the difference shrinks with the step)."""
+    refs = []
+    for m in (1, 2, 4):
+        n = None if steps is None else steps * m
+        cond = Condition.of(cfg_data, "coupling", law, delta_t, rate_hz * m, n)
+        refs.append(cond.reference())
+    row: dict[str, Any] = {
+        "backend": "reference",
+        "law": cond.ref_cfg.rig.law.label(),
+        "temperature_degc": delta_t,
+        "rate_hz": rate_hz,
+        "against_2x": _against(refs[0], refs[1], 2),
+        "against_4x": _against(refs[0], refs[2], 4),
+        "2x_against_4x": _against(refs[1], refs[2], 2),
+    }
+    return [row]
+
+
 def run_group(
     cfg_data: dict[str, Any],
     backends: list[str],
@@ -323,6 +374,11 @@ def main(argv: list[str] | None = None) -> int:
         "--compensator", choices=("ats", "amb"), help="delay compensator (default: the config's)"
     )
     ap.add_argument("--steps", type=int, help="steps (default: the whole route)")
+    ap.add_argument(
+        "--convergence",
+        action="store_true",
+        help="the monolithic reference against itself at 2× and 4× the rate (no hybrid)",
+    )
     ap.add_argument("--workers", type=int, default=1, help="processes (default 1)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(_joined(sys.argv[1:] if argv is None else argv))
@@ -338,6 +394,27 @@ def main(argv: list[str] | None = None) -> int:
     rates = _floats(args.rate, "--rate") if args.rate else [cfg.simulation.output_rate_hz]
     data = cfg.model_dump(mode="json")
     groups = [(law, t, r) for r in rates for law in laws for t in temps]
+    if args.convergence:
+        conv = run_groups(convergence_group, (data,), groups, (args.steps,), args.workers)
+        res = {"config": str(args.config or "bundled defaults"), "convergence": conv}
+        res["wall_s"] = time.perf_counter() - t0
+        if args.json:
+            print(json.dumps(res, indent=2))
+            return 0
+        print(
+            f"{'ΔT °C':>6s} {'Hz':>5s} {'against':13s} "
+            + " ".join(f"{'J3 ' + k + ' %':>12s}" for k in RESPONSES)
+            + f" {'rms u %':>8s} {'rms F %':>8s}"
+        )
+        for r in conv:
+            for key in ("against_2x", "against_4x", "2x_against_4x"):
+                d = r[key]
+                print(
+                    f"{r['temperature_degc']:6.1f} {r['rate_hz']:5.0f} {key:13s} "
+                    + " ".join(f"{d[f'j3_{k}_pct']:12.2f}" for k in RESPONSES)
+                    + f" {d['rms_u_ss_pct']:+8.2f} {d['rms_f_ss_pct']:+8.2f}"
+                )
+        return 0
     rows = run_groups(
         run_group, (data, backends), groups, (args.steps, variants, args.compensator), args.workers
     )

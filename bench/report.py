@@ -383,6 +383,29 @@ def render_coupling(r: dict[str, Any]) -> str:
     return out
 
 
+def render_convergence(r: dict[str, Any]) -> str:
+    """``bench/coupling.py --convergence --json``: the monolithic reference against itself at
+    2× and 4× its rate, on its own instants."""
+    rows = []
+    names = {"against_2x": "2× the rate", "against_4x": "4× the rate"}
+    names["2x_against_4x"] = "2× against 4×"
+    for c in r["convergence"]:
+        for key, label in names.items():
+            d = c[key]
+            rows.append(
+                _condition(c)
+                + [label]
+                + [fmt(d[k]) for k in ("j3_a_body_pct", "j3_u_ss_pct", "j3_v_body_pct")]
+                + [fmt(d["rms_u_ss_pct"]), fmt(d["rms_f_ss_pct"])]
+            )
+    cols = ["backend", "law", "ΔT °C", "rate Hz", "against", "J3 a_body %", "J3 u_ss %"]
+    cols += ["J3 v_body %", "RMS u_ss %", "RMS F_ss %"]
+    return (
+        "The monolithic reference at its rate against itself at a shorter coupling step (the "
+        "physics sub-step kept), on its own instants:\n\n" + table(cols, rows)
+    )
+
+
 def render_plants(r: dict[str, Any]) -> str:
     """``bench/ats_plants.py --json``: the compensator over the edge and drawn plants."""
     plants = r["plants"]
@@ -457,6 +480,9 @@ def shape(r: Any) -> tuple[str, Callable[[Any], str]]:
             return "accuracy", render_accuracy
         if "plants" in r and "worst_draw" in r:
             return "compensation on any plant", render_plants
+        conv = r.get("convergence")
+        if isinstance(conv, list) and conv and isinstance(conv[0], dict):
+            return "the reference against itself", render_convergence
         conds = r.get("conditions")
         if isinstance(conds, list) and conds and isinstance(conds[0], dict):
             if "variants" in conds[0]:

@@ -6,6 +6,7 @@ the damper's nominal tangent times the tracking error to what the load cell read
 from __future__ import annotations
 
 import json
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -66,3 +67,31 @@ def test_the_force_correction_adds_the_nominal_tangent_times_the_tracking_error(
         assert b.force == pytest.approx(a.force + tangent, rel=1e-12, abs=1e-9)
         errors.append(abs(v_t - a.v_m))
     assert max(errors) > 1e-3  # the uncompensated plant lags: there was an error to correct
+
+
+def test_the_reference_is_judged_against_itself_on_its_own_instants() -> None:
+    rng = np.random.default_rng(3)
+    coarse = SimpleNamespace(**{k: rng.standard_normal(50) for k in ("a_body", "u_ss", "v_body")})
+    coarse.f_ss = rng.standard_normal(50)
+    fine = SimpleNamespace()
+    for k, v in vars(coarse).items():  # the coarse run's values at even samples, others between
+        x = rng.standard_normal(100)
+        x[::2] = v
+        setattr(fine, k, x)
+    got = coupling._against(coarse, fine, 2)
+    assert set(got) == {"j3_a_body_pct", "j3_u_ss_pct", "j3_v_body_pct", "rms_u_ss_pct",
+                        "rms_f_ss_pct"}  # fmt: skip
+    assert all(v == 0.0 for v in got.values()), got  # t_k = k·dt: sample 2k of the finer run
+    fine.a_body[::2] *= 1.1
+    assert coupling._against(coarse, fine, 2)["j3_a_body_pct"] == pytest.approx(100 / 11)
+
+
+def test_convergence_runs_the_reference_at_two_and_four_times_the_rate(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    argv = ["--convergence", "--temperatures", "0", "--steps", "300", "--json"]
+    assert coupling.main(argv) == 0
+    (row,) = json.loads(capsys.readouterr().out)["convergence"]
+    assert (row["backend"], row["temperature_degc"], row["rate_hz"]) == ("reference", 0.0, 500.0)
+    for key in ("against_2x", "against_4x", "2x_against_4x"):
+        assert 0.0 < row[key]["j3_u_ss_pct"] < 20.0, row  # close, and not the same run

@@ -222,3 +222,15 @@ def test_a_load_cell_noise_sweep_has_its_snr_column(tmp_path: Path) -> None:
     # without a sweep (the load cell as configured) the column is left out
     _write(tmp_path, "snr", {"conditions": [{**cond, "hybrid": hybrid}]})
     assert "load-cell SNR" not in report.render_report(tmp_path)
+
+
+def test_the_reference_against_itself_has_its_table(tmp_path: Path) -> None:
+    d = {"j3_a_body_pct": 17.8, "j3_u_ss_pct": 2.94, "j3_v_body_pct": 1.04}
+    d |= {"rms_u_ss_pct": -0.58, "rms_f_ss_pct": -0.9}
+    row = {"backend": "reference", "law": "clipped", "temperature_degc": -27.0, "rate_hz": 500.0}
+    row |= {"against_2x": d, "against_4x": d, "2x_against_4x": d}
+    _write(tmp_path, "conv", {"convergence": [row]})
+    text = report.render_report(tmp_path)
+    assert "## conv (the reference against itself)" in text
+    want = "| reference | clipped | -27 | 500 | 2× the rate | 17.8 | 2.94 | 1.04 | -0.58 | -0.9 |"
+    assert want in text
