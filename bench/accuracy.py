@@ -169,6 +169,9 @@ def pct(acc: dict[str, Any]) -> dict[str, Any]:
         "tracking_nrmse_pct": 100 * acc["tracking"]["nrmse"],
         "ats": acc["ats"],
         "steps": acc["steps"],
+        "outcome": acc["outcome"],
+        "stopped_at_step": acc["stopped_at_step"],
+        "stop": acc["stop"],
     }
     sw = acc.get("switching")
     if sw is not None:
@@ -427,6 +430,11 @@ def table(rows: list[dict[str, Any]]) -> str:
                 + f" {p['a_body']:7.2f} {p['u_ss']:7.2f} {rv['u_ss']:+7.2f} {rv['f_ss']:+7.2f}"
                 f" {swt:>16s}"
             )
+            if h.get("stopped_at_step") is not None:
+                lines.append(
+                    f"  ^ {h['outcome']} at step {h['stopped_at_step']}: {h['stop']}; "
+                    f"its J are over the {h['steps']} steps it ran"
+                )
     lines.append(
         "J1 tracking delay; J2/J3 tracking RMS/peak error (x_m vs x_t); J4/J5 x_m vs the "
         "reference's u_ss; J6/J8 a_body and J7/J9 v_body RMS/peak error; J3 a/u: peak error of "

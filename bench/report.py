@@ -306,11 +306,25 @@ def _snr(c: dict[str, Any]) -> str:
     return "none" if snr is None else fmt(snr)
 
 
+def _stopped(h: dict[str, Any]) -> str:
+    """A hybrid run's outcome: ``completed``, or where and why it stopped (its J over the steps
+    it ran)."""
+    k = h.get("stopped_at_step")
+    if k is None:
+        return "completed"
+    why = str(h.get("stop") or h.get("outcome") or "?").split(":", 1)[0]
+    n = fmt(h.get("steps"))
+    return f"{h.get('outcome', 'stopped')} at step {fmt(k)} ({why}); J over its {n} steps"
+
+
 def render_conditions(r: dict[str, Any]) -> str:
     """``bench/accuracy.py --json`` over several conditions: every J of each."""
     rows = []
     by_comp = any("compensator" in c for c in r["conditions"])
     by_snr = any((c.get("load_cell") or {}).get("swept") for c in r["conditions"])
+    stopped = any(
+        (c.get("hybrid") or {}).get("stopped_at_step") is not None for c in r["conditions"]
+    )
     for c in r["conditions"]:
         h = c.get("hybrid") or {}
         j = h.get("J") or {}
@@ -327,11 +341,13 @@ def render_conditions(r: dict[str, Any]) -> str:
                 fmt(rms.get("u_ss")),
                 fmt(rms.get("f_ss")),
             ]
+            + ([_stopped(h)] if stopped else [])
         )
     cols = ["backend", "law", "ΔT °C", "rate Hz"] + (["compensator"] if by_comp else [])
     cols += ["load-cell SNR dB"] if by_snr else []
     cols += ["J1 ms"] + [f"J{i} %" for i in range(2, 10)]
     cols += ["J3 a_body %", "J3 u_ss %", "RMS u_ss %", "RMS F_ss %"]
+    cols += ["run"] if stopped else []
     head = (
         "J1–J9 as the vRTHS benchmark defines them (J1 tracking delay, J2 RMS and J3 peak "
         "tracking error; J4–J9 the responses' normalised errors); 'J3 a_body' / 'J3 u_ss' are the "

@@ -43,7 +43,7 @@ from daemon.loop.steps import ControllerStep, NumericalStep, numerical_backend
 from daemon.rig.interface import RigCommand
 from daemon.rig.registry import create_backend
 from daemon.rig.virtual import VirtualRig
-from messages.codes import REASON_TEXT, Reason
+from messages.codes import REASON_TEXT, Reason, Severity
 from messages.definitions import ControllerOutput, NumericalOutput, RigOutput
 from messages.keys import RIG
 from messages.records import EventRecord, StepRecord, step_record
@@ -533,7 +533,10 @@ def accuracy(
       current's switches against the reference's
       (:class:`~substructures.controller.metrics.SwitchTiming`, times in s);
     - ``ats``: the gains on x_t, ẋ_t, ẍ_t at the end of the hybrid run;
-    - ``compensator``: which compensator ran and all its coefficients at the end.
+    - ``compensator``: which compensator ran and all its coefficients at the end;
+    - ``outcome`` (``completed``, ``tripped``, ``error``), ``stopped_at_step`` (None when it
+      completed) and ``stop`` (the first interlock or fault: its reason and message): a run
+      that stopped early is judged over the steps it ran, ``steps``, and says so.
     """
     n = min(hybrid.u_ss.size, ref.u_ss.size)
     names = ("u_ss", "a_body", "v_body")
@@ -564,6 +567,18 @@ def accuracy(
             "name": hybrid.compensator,
             "coefficients": [float(c) for c in hybrid.compensator_final],
         },
+        "outcome": hybrid.outcome,
+        "stopped_at_step": hybrid.fault_step,
+        "stop": next(
+            (
+                f"{e.reason.name}: {e.message}"
+                for e in hybrid.events
+                if e.severity >= Severity.FAULT
+            ),
+            hybrid.error or None,
+        )
+        if hybrid.outcome != "completed"
+        else None,
     }
     if switching:
         out["switching"] = switching_timing(

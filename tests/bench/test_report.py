@@ -234,3 +234,21 @@ def test_the_reference_against_itself_has_its_table(tmp_path: Path) -> None:
     assert "## conv (the reference against itself)" in text
     want = "| reference | clipped | -27 | 500 | 2× the rate | 17.8 | 2.94 | 1.04 | -0.58 | -0.9 |"
     assert want in text
+
+
+def test_a_run_that_stopped_early_is_named_in_its_row(tmp_path: Path) -> None:
+    cond = {"backend": "lstm", "law": "clipped", "temperature_degc": 27.0, "rate_hz": 1000.0}
+    j = {f"J{i}": 1.0 for i in range(1, 10)}
+    base = {"J": j, "peak_error_j3_pct": {"a_body": 2.7, "u_ss": 2.6},
+            "rms_value_error_pct": {"u_ss": 0.4, "f_ss": 0.4}}  # fmt: skip
+    cut = base | {"outcome": "tripped", "stopped_at_step": 1874, "steps": 1875,
+                  "stop": "INTERLOCK_VELOCITY: command rate 1.235 m/s beyond ±1 m/s"}  # fmt: skip
+    whole = base | {"outcome": "completed", "stopped_at_step": None, "steps": 16358}
+    rows = [{**cond, "hybrid": cut}, {**cond, "temperature_degc": 0.0, "hybrid": whole}]
+    _write(tmp_path, "acc", {"conditions": rows})
+    text = report.render_report(tmp_path)
+    assert "| RMS F_ss % | run |" in text
+    assert "| 0.4 | tripped at step 1 874 (INTERLOCK_VELOCITY); J over its 1 875 steps |" in text
+    assert "| 0.4 | completed |" in text
+    _write(tmp_path, "acc", {"conditions": rows[1:]})
+    assert "| run |" not in report.render_report(tmp_path)  # no column when every run completed

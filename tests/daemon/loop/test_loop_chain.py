@@ -72,6 +72,19 @@ def test_accuracy_reports_every_j_and_an_on_off_laws_switch_timing(
     assert "switching" not in accuracy(ref, ref, CFG.step_dt)
 
 
+def test_a_hybrid_that_stopped_early_says_where_and_why(backend: PhysicsBackend) -> None:
+    """Its J are over the steps it ran, and the accuracy says so: a bench over conditions
+    would otherwise report a run cut short as if it were the whole one."""
+    ref = run_chain(CFG, 600, reference=True, numerical=backend)
+    done = accuracy(run_chain(CFG, 600, numerical=backend), ref, CFG.step_dt)
+    assert (done["outcome"], done["stopped_at_step"], done["stop"]) == ("completed", None, None)
+    short = config_from_mapping({"rig": {"interlock": {"stroke_max_m": 0.001}}})  # ±1 mm
+    cut = accuracy(run_chain(short, 600, numerical=backend), ref, CFG.step_dt)
+    assert cut["outcome"] == "tripped" and 0 < cut["stopped_at_step"] < 599
+    assert cut["steps"] == cut["stopped_at_step"] + 1
+    assert cut["stop"].startswith("INTERLOCK_STROKE: ") and "±1 mm" in cut["stop"]
+
+
 def test_hybrid_run_on_the_bundled_lstm_is_within_3_percent(backend: PhysicsBackend) -> None:
     """The closed-loop accuracy with the default backend, against the same physics
     reference (the whole crossing is bench/accuracy.py --backend lstm)."""
