@@ -7,6 +7,7 @@ import re
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -195,13 +196,19 @@ def test_rig_emulator_listens_before_it_builds_the_rig_model() -> None:
     m = re.match(r"listening on openfresco tcp 127\.0\.0\.1:(\d+)$", first.strip())
     assert m, first
     client = socket.create_connection(("127.0.0.1", int(m.group(1))), timeout=30)
+    # the rest through the same buffered reader: readline() may have read past the first line
+    # (communicate(timeout=...) reads the pipe itself and would lose what it holds)
+    killer = threading.Timer(120.0, proc.kill)
+    killer.start()
     try:
-        rest, _ = proc.communicate(timeout=120)
+        rest = proc.stdout.read()
+        proc.wait()
     finally:
+        killer.cancel()
         client.close()
     assert proc.returncode == 0, rest
     lines = rest.strip().splitlines()
-    preparing = next(i for i, line in enumerate(lines) if line.startswith("preparing the rig"))
-    ready = next(i for i, line in enumerate(lines) if line.startswith("ready: serving"))
-    assert preparing < ready
+    preparing = [i for i, line in enumerate(lines) if line.startswith("preparing the rig")]
+    ready = [i for i, line in enumerate(lines) if line.startswith("ready: serving")]
+    assert len(preparing) == len(ready) == 1 and preparing < ready, (first, rest)
     assert json.loads(lines[-1])["sessions"] == 1  # the client that connected while it prepared
