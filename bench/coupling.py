@@ -104,7 +104,19 @@ REVERSAL_WINDOW_S = 0.01
 """Half-width of the window about a stroke-velocity reversal (s)."""
 
 
-class _PathRig(VirtualRig):
+class _CommandedRig(VirtualRig):
+    """The virtual rig keeping the step's command (its target x_t, v_t) for a variant."""
+
+    def __init__(self, cfg: RthsConfig) -> None:
+        super().__init__(cfg)
+        self._cmd = RigCommand()
+
+    def _current(self, cmd: RigCommand, u: float) -> float:
+        self._cmd = cmd
+        return super()._current(cmd, u)
+
+
+class _PathRig(_CommandedRig):
     """The virtual rig with the damper seeing the numerical stroke and/or its velocity.
 
     Only the damper: the rig still reports the piston's measured x_m and v_m, so the
@@ -113,7 +125,6 @@ class _PathRig(VirtualRig):
 
     def __init__(self, cfg: RthsConfig, *, stroke: bool, velocity: bool) -> None:
         super().__init__(cfg)
-        self._cmd = RigCommand()
         self._real = (0.0, 0.0)
         move = self.sim.move
 
@@ -126,22 +137,13 @@ class _PathRig(VirtualRig):
     def _measure(self, x_m: float, v_m: float, force: float, flags: int) -> None:
         super()._measure(*self._real, force, flags)  # the piston's, not the damper's
 
-    def _current(self, cmd: RigCommand, u: float) -> float:
-        self._cmd = cmd
-        return super()._current(cmd, u)
 
-
-class _CorrectedRig(VirtualRig):
+class _CorrectedRig(_CommandedRig):
     """The virtual rig reporting the force corrected by the damper's nominal tangent."""
 
     def __init__(self, cfg: RthsConfig) -> None:
         super().__init__(cfg)
-        self._cmd = RigCommand()
         self._damper = cfg.damper
-
-    def _current(self, cmd: RigCommand, u: float) -> float:
-        self._cmd = cmd
-        return super()._current(cmd, u)
 
     def _measure(self, x_m: float, v_m: float, force: float, flags: int) -> None:
         super()._measure(x_m, v_m, force, flags)
