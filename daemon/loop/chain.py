@@ -512,6 +512,17 @@ def recorded_decisions(steps: Sequence[StepRecord]) -> tuple[FloatArray, NDArray
     return f_applied, observed
 
 
+def _stop_cause(res: ChainResult) -> str | None:
+    """Why a run stopped early: its first interlock or fault (reason and message), else its
+    error; None when it completed."""
+    if res.outcome == "completed":
+        return None
+    for e in res.events:
+        if e.severity >= Severity.FAULT:
+            return f"{e.reason.name}: {e.message}"
+    return res.error or None
+
+
 def accuracy(
     hybrid: ChainResult, ref: ChainResult, dt: float, *, switching: bool = False
 ) -> dict[str, Any]:
@@ -569,16 +580,7 @@ def accuracy(
         },
         "outcome": hybrid.outcome,
         "stopped_at_step": hybrid.fault_step,
-        "stop": next(
-            (
-                f"{e.reason.name}: {e.message}"
-                for e in hybrid.events
-                if e.severity >= Severity.FAULT
-            ),
-            hybrid.error or None,
-        )
-        if hybrid.outcome != "completed"
-        else None,
+        "stop": _stop_cause(hybrid),
     }
     if switching:
         out["switching"] = switching_timing(
