@@ -364,6 +364,15 @@ def run_group(
     return rows
 
 
+def _result(args: argparse.Namespace, t0: float, key: str, rows: list[Any]) -> dict[str, Any]:
+    """The ``--json`` document: the config, the rows under ``key``, the wall time (s)."""
+    return {
+        "config": str(args.config or "bundled defaults"),
+        key: rows,
+        "wall_s": time.perf_counter() - t0,
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("-c", "--config", type=Path, help="TOML config (default: bundled)")
@@ -398,10 +407,8 @@ def main(argv: list[str] | None = None) -> int:
     groups = [(law, t, r) for r in rates for law in laws for t in temps]
     if args.convergence:
         conv = run_groups(convergence_group, (data,), groups, (args.steps,), args.workers)
-        res = {"config": str(args.config or "bundled defaults"), "convergence": conv}
-        res["wall_s"] = time.perf_counter() - t0
         if args.json:
-            print(json.dumps(res, indent=2))
+            print(json.dumps(_result(args, t0, "convergence", conv), indent=2))
             return 0
         print(
             f"{'ΔT °C':>6s} {'Hz':>5s} {'against':13s} "
@@ -420,10 +427,8 @@ def main(argv: list[str] | None = None) -> int:
     rows = run_groups(
         run_group, (data, backends), groups, (args.steps, variants, args.compensator), args.workers
     )
-    out = {"config": str(args.config or "bundled defaults"), "conditions": rows}
-    out["wall_s"] = time.perf_counter() - t0
     if args.json:
-        print(json.dumps(out, indent=2))
+        print(json.dumps(_result(args, t0, "conditions", rows), indent=2))
         return 0
     print(
         f"{'backend':8s} {'ΔT °C':>6s} {'Hz':>5s} {'variant':20s} {'J3 a %':>7s} {'J3 u %':>7s} "
