@@ -79,9 +79,9 @@ from daemon.loop.steps import LstmBackend, PhysicsBackend  # noqa: E402
 from daemon.rig.interface import RigCommand  # noqa: E402
 from daemon.rig.virtual import VirtualRig  # noqa: E402
 from substructures.controller.metrics import (  # noqa: E402
-    band_rms,
     peak_error,
     reversal_share,
+    rms_by_band,
     rms_value_error,
 )
 
@@ -102,6 +102,8 @@ BANDS_HZ = (0.0, 2.0, 5.0, 10.0, 20.0, 50.0)
 """Lower edges of the bands the hybrid's errors are split into (Hz); the last ends at Nyquist."""
 REVERSAL_WINDOW_S = 0.01
 """Half-width of the window about a stroke-velocity reversal (s)."""
+WHERE_RESPONSES = (("f_ss", "n"), ("a_body", "m_s2"))
+"""The hybrid's errors located by band and about the reversals, with their unit's key suffix."""
 
 
 class _CommandedRig(VirtualRig):
@@ -247,12 +249,12 @@ def where(hyb: ChainResult, ref: ChainResult, dt: float) -> dict[str, Any]:
     edges = [*BANDS_HZ, 0.5 / dt]
     v_ref = ref.v_body[:n] - ref.v_bogie[:n]  # the reference's stroke velocity (m/s)
     out: dict[str, Any] = {"bands_hz": edges}
-    for name, unit in (("f_ss", "n"), ("a_body", "m_s2")):
+    for name, unit in WHERE_RESPONSES:
         y, e = getattr(ref, name)[:n], getattr(hyb, name) - getattr(ref, name)[:n]
         r = reversal_share(e, v_ref, dt, REVERSAL_WINDOW_S)
         out[name] = {
-            f"reference_rms_{unit}": band_rms(y, dt, edges).tolist(),
-            f"error_rms_{unit}": band_rms(e, dt, edges).tolist(),
+            f"reference_rms_{unit}": rms_by_band(y, dt, edges).tolist(),
+            f"error_rms_{unit}": rms_by_band(e, dt, edges).tolist(),
             "at_reversals": r._asdict(),
         }
     return out
@@ -458,7 +460,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     for r in rows:
         w = r["where"]
-        for name, unit in (("f_ss", "n"), ("a_body", "m_s2")):
+        for name, unit in WHERE_RESPONSES:
             d = w[name]
             cells = " ".join(
                 f"{e:7.3g}/{y:<7.3g}"

@@ -25,7 +25,6 @@ __all__ = [
     "ReversalShare",
     "SwitchTiming",
     "TrackingMetrics",
-    "band_rms",
     "benchmark_criteria",
     "cross_correlation_delay",
     "fitted_delay",
@@ -34,6 +33,7 @@ __all__ = [
     "peak_error",
     "peak_value_error",
     "reversal_share",
+    "rms_by_band",
     "rms_value_error",
     "switch_times",
     "switching_timing",
@@ -403,7 +403,7 @@ def switching_timing(
     )
 
 
-def band_rms(signal: ArrayLike, dt: float, edges_hz: ArrayLike) -> FloatArray:
+def rms_by_band(signal: ArrayLike, dt: float, edges_hz: ArrayLike) -> FloatArray:
     """RMS of ``signal`` (its mean removed) in each frequency band [f_i, f_i+1) (Hz).
 
     From the DFT by Parseval: over bands that cover 0 Hz to Nyquist the squares sum to the

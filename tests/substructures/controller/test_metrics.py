@@ -5,7 +5,6 @@ import pytest
 
 from substructures.controller.metrics import (
     BENCHMARK_CRITERIA,
-    band_rms,
     benchmark_criteria,
     cross_correlation_delay,
     fitted_delay,
@@ -14,6 +13,7 @@ from substructures.controller.metrics import (
     peak_error,
     peak_value_error,
     reversal_share,
+    rms_by_band,
     rms_value_error,
     switch_times,
     switching_timing,
@@ -177,17 +177,17 @@ def test_switching_timing_measures_a_late_law_and_its_chatter() -> None:
         switching_timing(np.zeros(10), ref[:10], DT)
 
 
-def test_band_rms_finds_each_tone_in_its_band_and_the_bands_sum_to_the_variance() -> None:
+def test_rms_by_band_finds_each_tone_in_its_band_and_the_bands_sum_to_the_variance() -> None:
     dt = 0.002
     t = np.arange(5000) * dt  # 10 s: each tone a whole number of periods
     x = 0.5 + 3.0 * np.sin(2 * np.pi * 4.0 * t) + 1.0 * np.sin(2 * np.pi * 60.0 * t)
-    got = band_rms(x, dt, [0, 2, 10, 50, 250])
+    got = rms_by_band(x, dt, [0, 2, 10, 50, 250])
     want = [0.0, 3.0 / np.sqrt(2), 0.0, 1.0 / np.sqrt(2)]  # the mean is not in any band
     np.testing.assert_allclose(got, want, atol=1e-9)
     noise = np.random.default_rng(0).standard_normal(4001)  # odd length, every bin
-    assert np.sum(band_rms(noise, dt, [0, 7, 100, 250]) ** 2) == pytest.approx(np.var(noise))
+    assert np.sum(rms_by_band(noise, dt, [0, 7, 100, 250]) ** 2) == pytest.approx(np.var(noise))
     with pytest.raises(ValueError, match="ascend"):
-        band_rms(x, dt, [10, 2])
+        rms_by_band(x, dt, [10, 2])
 
 
 def test_reversal_share_tells_an_error_at_the_reversals_from_one_spread_over_the_run() -> None:
